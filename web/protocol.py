@@ -1,0 +1,100 @@
+"""What the 3D view needs from a monitoring session.
+
+`web` sits below `app` and must not import it: the session (in `app`)
+implements `MonitorBackend`, and the viewer only ever talks to it through
+these calls. Every command may raise `ValueError` with a message that names
+the problem; the viewer shows it to the operator and carries on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+__all__ = ["JointMeta", "MonitorBackend", "ViewFrame"]
+
+
+@dataclass(frozen=True)
+class JointMeta:
+    """One monitored joint, in detector column order."""
+
+    id: int
+    name: str
+    link: str  # MuJoCo body (= URDF child link) this joint moves
+    servo: str  # servo class, e.g. "20W", "100W", "200W"
+
+
+@dataclass(frozen=True)
+class ViewFrame:
+    """The latest control cycle, as the view draws it.
+
+    Per-joint arrays have shape `(n,)` or `(n, 3)` in `MonitorBackend.joints`
+    order. Angles in rad, velocities in rad/s, torques in N·m, times in s of
+    the session clock.
+    """
+
+    t: float
+    cycle: int
+    ready: bool
+    qpos: np.ndarray  # (model.nq,) MuJoCo generalised positions, for drawing
+    q: np.ndarray  # (n,) measured position
+    qd: np.ndarray  # (n,) measured velocity
+    tau: np.ndarray  # (n,) measured torque
+    q_des: np.ndarray  # (n,) desired position
+    tau_filtered: np.ndarray  # (n,) Hampel-filtered torque (last sample of the window)
+    values: np.ndarray  # (n, 3) v1 position change, v2 tracking error, v3 torque slope
+    thresholds: np.ndarray  # (n, 3) MAM, dP_max, S_max (effective)
+    conditions: np.ndarray  # (n, 3) bool
+    collision: np.ndarray  # (n,) bool, final fused flag
+    fault: np.ndarray  # (n,) bool, non-finite input this cycle
+    planned: np.ndarray  # (n,) bool, inside a declared expected contact now
+    ranges: np.ndarray  # (n, 3) max-min over the window of position, velocity, filtered torque
+    excess_torque: np.ndarray  # (n,)
+    stop_latched: bool = False
+    held: frozenset[str] = frozenset()  # joint names the reaction is holding
+    policy: str = "hold"
+    source: str = "sim"
+    events: Sequence[Mapping[str, Any]] = ()  # GET /api/events objects, newest last
+    hits: Sequence[Mapping[str, Any]] = ()  # GET /api/hits objects, newest last
+    health: Mapping[str, Any] = field(default_factory=dict)  # GET /api/health object
+    config: Mapping[str, Any] = field(default_factory=dict)  # GET /api/config object
+
+
+class MonitorBackend(Protocol):
+    """The session as the viewer sees it. Calls are thread-safe; commands are
+    queued and applied by the session loop at the next cycle boundary."""
+
+    @property
+    def joints(self) -> Sequence[JointMeta]: ...
+
+    @property
+    def model(self) -> Any:
+        """The `mujoco.MjModel` of the robot (body names are link names)."""
+
+    def latest(self) -> ViewFrame | None:
+        """The newest cycle, or None before the first one."""
+
+    def hit(
+        self,
+        link: str,
+        *,
+        intensity: str | None = "medium",
+        point: Sequence[float] | None = None,
+        direction: Sequence[float] | None = None,
+    ) -> int:
+        """Launch the virtual mallet at `link` (world-frame point and direction, m)."""
+
+    def set_config(self, changes: Mapping[str, Any]) -> Mapping[str, Any]:
+        """Partial detector/reaction settings (the PUT /api/config body)."""
+
+    def set_motion(self, name: str) -> None: ...
+
+    def set_targets(self, targets: Mapping[str, float]) -> None:
+        """Teleoperation: joint name → target position, rad."""
+
+    def declare_planned(self, joint_ids: Sequence[int], duration: float) -> None: ...
+
+    def clear_stop(self) -> None: ...
