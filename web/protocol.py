@@ -61,6 +61,10 @@ class ViewFrame:
     hits: Sequence[Mapping[str, Any]] = ()  # GET /api/hits objects, newest last
     health: Mapping[str, Any] = field(default_factory=dict)  # GET /api/health object
     config: Mapping[str, Any] = field(default_factory=dict)  # GET /api/config object
+    # Optional (added for the view): motion presets `set_motion` accepts, and
+    # the one running now. Empty/None: the view offers idle/head_sweep/wave.
+    motions: Sequence[str] = ()
+    motion: str | None = None
 
 
 class MonitorBackend(Protocol):

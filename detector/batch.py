@@ -1,0 +1,91 @@
+"""The batch detector: whole `(T, n)` arrays at once, identical to streaming `step`."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+
+from .config import DetectorConfig
+from .core import as_joint_ids, check_sample
+from .identify import identify
+from .output import Series, empty_arrays
+from .window import window_stats
+
+__all__ = ["detect"]
+
+#: Rows (cycle × joint windows) evaluated at once: bounds the memory of the
+#: Hampel filter's local windows (rows · window · hampel_window floats).
+_CHUNK_ROWS = 16384
+
+
+def detect(
+    q: object,
+    qd: object,
+    tau: object,
+    q_des: object,
+    cfg: DetectorConfig | None = None,
+    joint_ids: Sequence[int] | None = None,
+) -> Series:
+    """Run the detector over a whole recording; each input `(T, n)`.
+
+    Gives exactly what `Detector.step` gives when fed the rows one at a time.
+    """
+    cfg = cfg if cfg is not None else DetectorConfig()
+    if not isinstance(cfg, DetectorConfig):
+        raise ValueError(f"cfg must be a DetectorConfig, got {type(cfg).__name__}")
+    first = np.asarray(q)
+    if first.ndim != 2:
+        raise ValueError(f"q must have shape (T, n), got {first.shape}")
+    shape = first.shape
+    x = np.stack(
+        [
+            check_sample("q", q, shape),
+            check_sample("qd", qd, shape),
+            check_sample("tau", tau, shape),
+            check_sample("q_des", q_des, shape),
+        ]
+    )
+    n_cycles, n = shape
+    ids = as_joint_ids(joint_ids, n)
+    m = cfg.window
+    out = empty_arrays(shape)
+    out["fault"] = ~np.isfinite(x).all(axis=0)
+    ready = np.arange(n_cycles) >= m
+    if n_cycles <= m:
+        return Series(ready=ready, joint_ids=ids, **out)
+
+    # Window j holds samples j..j+m-1 and serves the cycle k = j + m.
+    windows = sliding_window_view(x, m, axis=1)[:, : n_cycles - m]  # (4, T-m, n, m)
+    cycles = np.arange(m, n_cycles)
+    if cfg.update == "sliding":
+        source = cycles - m
+    else:
+        source = (cycles // m) * m - m  # the window computed at the block's start
+    recompute = np.unique(source)
+    per_chunk = max(1, _CHUNK_ROWS // n)
+    for start in range(0, len(recompute), per_chunk):
+        js = recompute[start : start + per_chunk]
+        win = windows[:, js].reshape(4, len(js) * n, m)
+        valid = np.isfinite(win).all(axis=0)
+        st = window_stats(win[0], win[1], win[2], win[3], cfg, valid)
+        # Cycles served by these windows.
+        sel = np.flatnonzero((source >= js[0]) & (source <= js[-1]))
+        pos = np.searchsorted(js, source[sel])
+        ks = cycles[sel]
+        raw = st.raw.reshape(len(js), n, 3)[pos]
+        st_ready = st.ready.reshape(len(js), n)[pos]
+        fmed = st.filtered_median.reshape(len(js), n)[pos]
+        res = identify(x[:, ks], x[:, ks - 1], raw, st_ready, fmed, cfg)
+        for key, value in res.items():
+            out[key][ks] = value
+        out["outliers"][ks] = np.where(st_ready, st.outliers.reshape(len(js), n)[pos], 0)
+        out["ranges"][ks] = np.where(
+            st_ready[..., None], st.ranges.reshape(len(js), n, 3)[pos], 0.0
+        )
+        out["filtered_torque"][ks] = np.where(
+            st_ready, st.filtered_last.reshape(len(js), n)[pos], 0.0
+        )
+        out["joint_ready"][ks] = st_ready
+    return Series(ready=ready, joint_ids=ids, **out)

@@ -1,0 +1,164 @@
+"""The streaming detector: one control cycle at a time (spec §2-4, §6-7)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from .config import DetectorConfig
+from .identify import identify
+from .output import StepOutput, empty_arrays
+from .window import window_stats
+
+__all__ = ["Detector", "as_joint_ids", "check_sample"]
+
+
+def as_joint_ids(joint_ids: Sequence[int] | None, n_joints: int) -> np.ndarray:
+    """Validated `(n,)` int array of joint IDs (default 0..n-1)."""
+    if joint_ids is None:
+        return np.arange(n_joints)
+    ids = np.asarray(joint_ids)
+    if ids.shape != (n_joints,) or not np.issubdtype(ids.dtype, np.integer):
+        raise ValueError(f"joint_ids must be {n_joints} integers, got {joint_ids!r}")
+    if len(set(ids.tolist())) != n_joints:
+        raise ValueError("joint_ids must be unique")
+    return ids
+
+
+def check_sample(name: str, x: object, shape: tuple[int, ...]) -> np.ndarray:
+    """`x` as a float64 array of `shape`, or a ValueError naming the problem."""
+    arr = np.asarray(x)
+    if arr.dtype == bool or not (
+        np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)
+    ):
+        raise ValueError(f"{name} must be a real numeric array, got dtype {arr.dtype}")
+    if arr.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
+    return arr.astype(np.float64, copy=False)
+
+
+class Detector:
+    """Collision detector for `n_joints` joints, fed one control cycle at a time.
+
+    Holds the last `2·window` samples. Thresholds are computed from a window of
+    `window` past samples (never the current one): every cycle (`sliding`) or
+    every `window` cycles (`block`). See docs/detector.md for the mapping to
+    the paper and for what a live `reconfigure` does.
+    """
+
+    def __init__(
+        self,
+        cfg: DetectorConfig | None = None,
+        n_joints: int = 29,
+        joint_ids: Sequence[int] | None = None,
+    ) -> None:
+        if isinstance(n_joints, bool) or not isinstance(n_joints, int | np.integer):
+            raise ValueError(f"n_joints must be an integer, got {n_joints!r}")
+        if n_joints < 1:
+            raise ValueError(f"n_joints must be >= 1, got {n_joints}")
+        self._n = int(n_joints)
+        self._ids = as_joint_ids(joint_ids, self._n)
+        self._cfg = cfg if cfg is not None else DetectorConfig()
+        if not isinstance(self._cfg, DetectorConfig):
+            raise ValueError(f"cfg must be a DetectorConfig, got {type(cfg).__name__}")
+        self._alloc(self._cfg.window)
+
+    def _alloc(self, window: int) -> None:
+        self._cap = 2 * window
+        # Stored twice over so that the newest `cap` samples are one contiguous slice.
+        self._hist = np.full((4, self._n, 2 * self._cap), np.nan)
+        self._w = -1  # column of the newest sample
+        self._count = 0  # samples held since start (or since the window changed)
+        self._stats = None
+        self._stale = True
+
+    @property
+    def cfg(self) -> DetectorConfig:
+        return self._cfg
+
+    @property
+    def n_joints(self) -> int:
+        return self._n
+
+    @property
+    def joint_ids(self) -> np.ndarray:
+        return self._ids
+
+    @property
+    def samples_held(self) -> int:
+        """Cycles seen since start-up (or since the window was last changed)."""
+        return self._count
+
+    def reset(self) -> None:
+        """Forget all samples: start-up begins again."""
+        self._alloc(self._cfg.window)
+
+    def reconfigure(self, cfg: DetectorConfig) -> None:
+        """Apply new settings from the next cycle on, keeping the stored samples.
+
+        A new `window` keeps the newest samples (up to twice the new window) and
+        restarts the cycle count at their number: the detector then behaves
+        exactly like a fresh one fed those samples, so it is ready again at once
+        if it holds enough of them and re-enters start-up otherwise. Any other
+        change recomputes the thresholds of the current window at the next cycle.
+        """
+        if not isinstance(cfg, DetectorConfig):
+            raise ValueError(f"cfg must be a DetectorConfig, got {type(cfg).__name__}")
+        if cfg.window != self._cfg.window:
+            keep = min(self._count, self._cap, 2 * cfg.window)
+            kept = self._latest(keep) if keep else None
+            self._alloc(cfg.window)
+            if kept is not None:
+                for j in range(keep):  # once per reconfigure, not on the hot path
+                    self._push(kept[:, :, j])
+        self._cfg = cfg
+        self._stale = True
+
+    def _latest(self, length: int, offset: int = 0) -> np.ndarray:
+        """(4, n, length) samples, oldest first, ending `offset` samples before the newest."""
+        end = self._w + self._cap + 1 - offset
+        return self._hist[:, :, end - length : end]
+
+    def _push(self, sample: np.ndarray) -> None:
+        self._w = (self._w + 1) % self._cap
+        self._hist[:, :, self._w] = sample
+        self._hist[:, :, self._w + self._cap] = sample
+        self._count += 1
+
+    def step(self, q: object, qd: object, tau: object, q_des: object) -> StepOutput:
+        """One control cycle: `Pc, Vc, Tc, Pd`, each `(n,)` (rad, rad/s, N·m, rad)."""
+        shape = (self._n,)
+        cur = np.stack(
+            [
+                check_sample("q", q, shape),
+                check_sample("qd", qd, shape),
+                check_sample("tau", tau, shape),
+                check_sample("q_des", q_des, shape),
+            ]
+        )
+        cfg, k, m = self._cfg, self._count, self._cfg.window
+        if k < m:
+            arrays = empty_arrays(shape)
+            arrays["fault"] = ~np.isfinite(cur).all(axis=0)
+            self._push(cur)
+            return StepOutput(ready=False, joint_ids=self._ids, **arrays)
+        phase = 0 if cfg.update == "sliding" else k % m
+        if cfg.update == "sliding" or phase == 0 or self._stale or self._stats is None:
+            win = self._latest(m, phase)
+            valid = np.isfinite(win).all(axis=0)
+            self._stats = window_stats(win[0], win[1], win[2], win[3], cfg, valid)
+            self._stale = False
+        st = self._stats
+        prev = self._latest(1)[:, :, 0]
+        out = identify(cur, prev, st.raw, st.ready, st.filtered_median, cfg)
+        self._push(cur)
+        return StepOutput(
+            ready=True,
+            outliers=np.where(st.ready, st.outliers, 0),
+            ranges=np.where(st.ready[:, None], st.ranges, 0.0),
+            filtered_torque=np.where(st.ready, st.filtered_last, 0.0),
+            joint_ready=st.ready,
+            joint_ids=self._ids,
+            **out,
+        )

@@ -1,0 +1,78 @@
+"""The Identification layer (paper Eq. 5-9, spec §3-4), for any leading shape.
+
+`cur` and `prev` stack the four signals on axis 0: `(4, ..., n)` = Pc, Vc, Tc,
+Pd. Shared by the streaming and the batch detector so they agree bit for bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .config import DetectorConfig
+
+FIELDS = (
+    "values",
+    "thresholds",
+    "conditions",
+    "collision",
+    "fault",
+    "outliers",
+    "ranges",
+    "excess_torque",
+    "displacement",
+    "velocity_change",
+    "filtered_torque",
+    "readings",
+    "joint_ready",
+)
+
+
+def fuse(conditions: np.ndarray, fusion: str) -> np.ndarray:
+    """Final flag (FDMC) from the condition bits `(..., 3)`."""
+    count = conditions.sum(axis=-1)
+    need = {"all": 3, "majority": 2, "any": 1}[fusion]
+    return count >= need
+
+
+def _finite_or_zero(x: np.ndarray) -> np.ndarray:
+    return np.where(np.isfinite(x), x, 0.0)
+
+
+def identify(
+    cur: np.ndarray,
+    prev: np.ndarray,
+    raw: np.ndarray,
+    stats_ready: np.ndarray,
+    filtered_median: np.ndarray,
+    cfg: DetectorConfig,
+) -> dict[str, np.ndarray]:
+    """Values, effective thresholds, condition bits and impact estimates of a cycle.
+
+    `raw` `(..., n, 3)` holds the window requirements; `stats_ready` `(..., n)`
+    whether the joint's window had enough finite samples. Every float output is
+    finite: where an input was non-finite it is 0 and `fault` says why.
+    """
+    pos, vel, tau, des = cur
+    ppos, pvel, ptau, _ = prev
+    fault = ~np.isfinite(cur).all(axis=0)
+    with np.errstate(invalid="ignore", over="ignore"):
+        values = np.stack(
+            [np.abs(pos - ppos), np.abs(pos - des), np.abs(tau - ptau) / cfg.dt], axis=-1
+        )
+        computable = np.isfinite(values)
+        thresholds = np.maximum(raw * np.asarray(cfg.scale), np.asarray(cfg.floor))
+        thresholds = np.where(stats_ready[..., None], thresholds, 0.0)
+        ok = (~fault & stats_ready)[..., None] & computable
+        conditions = (values > thresholds) & ok
+        out = {
+            "values": np.where(computable, values, 0.0),
+            "thresholds": thresholds,
+            "conditions": conditions,
+            "collision": fuse(conditions, cfg.fusion),
+            "fault": fault,
+            "excess_torque": _finite_or_zero(np.where(stats_ready, tau - filtered_median, 0.0)),
+            "displacement": _finite_or_zero(pos - des),
+            "velocity_change": _finite_or_zero(vel - pvel),
+            "readings": _finite_or_zero(np.stack([tau, pos, vel], axis=-1)),
+        }
+    return out
