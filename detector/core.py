@@ -9,7 +9,8 @@ import numpy as np
 from .config import DetectorConfig
 from .identify import identify
 from .output import StepOutput, empty_arrays
-from .window import window_stats
+from .sliding import SlidingHampel
+from .window import WindowStats, finish, window_stats
 
 __all__ = ["Detector", "as_joint_ids", "check_sample"]
 
@@ -72,6 +73,7 @@ class Detector:
         self._count = 0  # samples held since start (or since the window changed)
         self._stats = None
         self._stale = True
+        self._sliding = SlidingHampel(self._n, window, self._cfg.hampel_window, self._cap)
 
     @property
     def cfg(self) -> DetectorConfig:
@@ -112,6 +114,8 @@ class Detector:
             if kept is not None:
                 for j in range(keep):  # once per reconfigure, not on the hot path
                     self._push(kept[:, :, j])
+        if cfg.hampel_window != self._cfg.hampel_window:
+            self._sliding = SlidingHampel(self._n, cfg.window, cfg.hampel_window, self._cap)
         self._cfg = cfg
         self._stale = True
 
@@ -125,6 +129,19 @@ class Detector:
         self._hist[:, :, self._w] = sample
         self._hist[:, :, self._w + self._cap] = sample
         self._count += 1
+
+    def _sliding_stats(self, k: int) -> WindowStats:
+        win = self._latest(self._cfg.window)
+        valid = np.isfinite(win).all(axis=0)
+        if not valid.all():
+            self._sliding.invalidate()
+            return window_stats(*win, self._cfg, valid)
+        if self._sliding.usable(k):
+            med, mad = self._sliding.compute(win[2], self._w, k)
+            return finish(*win, med, mad, self._cfg)
+        stats = window_stats(*win, self._cfg)
+        self._sliding.prime(stats.hampel_median, stats.hampel_mad, self._w, k)
+        return stats
 
     def step(self, q: object, qd: object, tau: object, q_des: object) -> StepOutput:
         """One control cycle: `Pc, Vc, Tc, Pd`, each `(n,)` (rad, rad/s, N·m, rad)."""
@@ -144,11 +161,12 @@ class Detector:
             self._push(cur)
             return StepOutput(ready=False, joint_ids=self._ids, **arrays)
         phase = 0 if cfg.update == "sliding" else k % m
-        if cfg.update == "sliding" or phase == 0 or self._stale or self._stats is None:
+        if cfg.update == "sliding":
+            self._stats = self._sliding_stats(k)
+        elif phase == 0 or self._stale or self._stats is None:
             win = self._latest(m, phase)
-            valid = np.isfinite(win).all(axis=0)
-            self._stats = window_stats(win[0], win[1], win[2], win[3], cfg, valid)
-            self._stale = False
+            self._stats = window_stats(*win, cfg, np.isfinite(win).all(axis=0))
+        self._stale = False
         st = self._stats
         prev = self._latest(1)[:, :, 0]
         out = identify(cur, prev, st.raw, st.ready, st.filtered_median, cfg)

@@ -8,6 +8,7 @@ and stay NaN in the output.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Literal
 
@@ -106,19 +107,56 @@ def hampel_filter(
     return HampelResult(back(filtered), back(outliers), back(med), back(mad))
 
 
-def _hampel_rows(
-    x: np.ndarray, window: int, n_sigmas: float, fill: str
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The filter on a (N, m) float array whose missing entries are NaN."""
+@functools.cache
+def _median_index(m: int, ws: int) -> tuple[np.ndarray, np.ndarray]:
+    """Flat indices, into `(m, ws)` rows of sorted local windows, of the two middle
+    values of each (truncated) local window of a full row of `m` samples."""
+    h = (ws - 1) // 2
+    i = np.arange(m)
+    count = np.minimum(m - 1, i + h) - np.maximum(0, i - h) + 1
+    return i * ws + (count - 1) // 2, i * ws + count // 2
+
+
+def _local_stats(x: np.ndarray, window: int, finite: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Local median and scaled MAD `(N, m)` of a (N, m) array (NaN = missing).
+
+    `finite=True` promises there is no NaN: each local window's size is then
+    known in advance, which saves counting (same results, bit for bit).
+    """
     h = (window - 1) // 2
-    local = _local_windows(x, h)
-    med = _sorted_median(local)
-    mad = MAD_SCALE * _sorted_median(np.abs(local - med[..., None]))
+    if not finite:
+        local = _local_windows(x, h)
+        med = _sorted_median(local)
+        return med, MAD_SCALE * _sorted_median(np.abs(local - med[..., None]))
+    n, m = x.shape
+    padded = np.full((n, m + 2 * h), np.inf)
+    padded[:, h : h + m] = x
+    local = sliding_window_view(padded, window, axis=1)
+    lo, hi = _median_index(m, window)
+    s = np.sort(local, axis=-1).reshape(n, m * window)
+    med = 0.5 * (s[:, lo] + s[:, hi])
+    s = np.sort(np.abs(local - med[..., None]), axis=-1).reshape(n, m * window)
+    return med, MAD_SCALE * (0.5 * (s[:, lo] + s[:, hi]))
+
+
+def _replace(
+    x: np.ndarray, med: np.ndarray, mad: np.ndarray, n_sigmas: float, fill: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """Outlier mask and filtered samples from the local statistics."""
     dev = x - med
     with np.errstate(invalid="ignore"):
         outliers = np.abs(dev) > n_sigmas * mad
+    if not outliers.any():
+        return x, outliers
     if fill == "linear":
-        filtered = _linear_fill(x, outliers, med)
-    else:
-        filtered = np.where(outliers, med + np.sign(dev) * (n_sigmas * mad), x)
+        return _linear_fill(x, outliers, med), outliers
+    return np.where(outliers, med + np.sign(dev) * (n_sigmas * mad), x), outliers
+
+
+def _hampel_rows(
+    x: np.ndarray, window: int, n_sigmas: float, fill: str, finite: bool = False
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The filter on a (N, m) float array whose missing entries are NaN."""
+    med, mad = _local_stats(x, window, finite)
+    filtered, outliers = _replace(x, med, mad, n_sigmas, fill)
     return filtered, outliers, med, mad

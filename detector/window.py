@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import DetectorConfig
-from .hampel import _hampel_rows, _sorted_median
+from .hampel import _local_stats, _replace, _sorted_median
 
 __all__ = ["WindowStats", "window_stats"]
 
@@ -30,6 +30,8 @@ class WindowStats:
     filtered_median: np.ndarray  # (N,) median of the filtered torque
     filtered_last: np.ndarray  # (N,) newest filtered torque sample
     ready: np.ndarray  # (N,) bool, at least MIN_FINITE finite samples
+    hampel_median: np.ndarray  # (N, m) local medians of the torque (compacted order)
+    hampel_mad: np.ndarray  # (N, m) local scaled MADs
 
     def take(self, rows: np.ndarray | slice) -> WindowStats:
         return WindowStats(*(getattr(self, f)[rows] for f in self.__dataclass_fields__))
@@ -79,7 +81,25 @@ def window_stats(
     else:
         ready_rows = np.ones(pos.shape[0], dtype=bool)
 
-    filtered, outl, _, _ = _hampel_rows(tau, cfg.hampel_window, cfg.n_sigmas, cfg.fill)
+    med, mad = _local_stats(tau, cfg.hampel_window, finite=all_valid)
+    return finish(pos, vel, tau, des, med, mad, cfg, all_valid, ready_rows)
+
+
+def finish(
+    pos: np.ndarray,
+    vel: np.ndarray,
+    tau: np.ndarray,
+    des: np.ndarray,
+    med: np.ndarray,
+    mad: np.ndarray,
+    cfg: DetectorConfig,
+    all_valid: bool = True,
+    ready_rows: np.ndarray | None = None,
+) -> WindowStats:
+    """The rest of `window_stats`, given the Hampel filter's local median and MAD."""
+    if ready_rows is None:
+        ready_rows = np.ones(pos.shape[0], dtype=bool)
+    filtered, outl = _replace(tau, med, mad, cfg.n_sigmas, cfg.fill)
     raw = np.empty((pos.shape[0], 3))
     raw[:, 0] = _max_abs_diff(pos)
     raw[:, 1] = _max_abs_diff_pair(pos, des)
@@ -92,7 +112,7 @@ def window_stats(
         fmed = _sorted_median(filtered)
         count = (~np.isnan(filtered)).sum(axis=1)
         last = np.take_along_axis(filtered, np.maximum(count - 1, 0)[:, None], axis=1)[:, 0]
-    return WindowStats(raw, outl.sum(axis=1), ranges, fmed, last, ready_rows)
+    return WindowStats(raw, outl.sum(axis=1), ranges, fmed, last, ready_rows, med, mad)
 
 
 def _max_abs_diff_pair(a: np.ndarray, b: np.ndarray) -> np.ndarray:
