@@ -11,7 +11,8 @@ from .config import DetectorConfig
 from .core import as_joint_ids, check_sample
 from .identify import identify
 from .output import Series, empty_arrays
-from .window import window_stats
+from .sliding import sliding_local_stats
+from .window import finish, window_stats
 
 __all__ = ["detect"]
 
@@ -68,8 +69,13 @@ def detect(
     for start in range(0, len(recompute), per_chunk):
         js = recompute[start : start + per_chunk]
         win = windows[:, js].reshape(4, len(js) * n, m)
-        valid = np.isfinite(win).all(axis=0)
-        st = window_stats(win[0], win[1], win[2], win[3], cfg, valid)
+        span = x[:, js[0] : js[-1] + m]
+        if cfg.update == "sliding" and np.isfinite(span).all():
+            # Consecutive windows share their samples' centred Hampel statistics.
+            med, mad = sliding_local_stats(span[2], m, cfg.hampel_window)
+            st = finish(*win, med.reshape(len(js) * n, m), mad.reshape(len(js) * n, m), cfg)
+        else:
+            st = window_stats(*win, cfg, np.isfinite(win).all(axis=0))
         # Cycles served by these windows.
         sel = np.flatnonzero((source >= js[0]) & (source <= js[-1]))
         pos = np.searchsorted(js, source[sel])

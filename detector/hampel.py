@@ -59,22 +59,23 @@ def _linear_fill(x: np.ndarray, bad: np.ndarray, med: np.ndarray) -> np.ndarray:
     """Replace `bad` entries of each row by linear interpolation between the
     nearest good (finite, not bad) samples of the row; one side only: that
     sample; none: the local median."""
-    n, m = x.shape
+    m = x.shape[1]
     good = ~bad & ~np.isnan(x)
-    idx = np.broadcast_to(np.arange(m), (n, m))
+    idx = np.arange(m)
     prev = np.maximum.accumulate(np.where(good, idx, -1), axis=1)
     nxt = np.minimum.accumulate(np.where(good, idx, m)[:, ::-1], axis=1)[:, ::-1]
-    has_prev, has_next = prev >= 0, nxt < m
-    rows = np.arange(n)[:, None]
-    xp = x[rows, np.clip(prev, 0, m - 1)]
-    xn = x[rows, np.clip(nxt, 0, m - 1)]
-    span = np.where(has_prev & has_next & (nxt > prev), nxt - prev, 1)
-    slope = (xn - xp) / span
-    interp = slope * (idx - prev) + xp
+    r, c = np.nonzero(bad)  # few: the interpolation runs on these entries only
+    a, b = prev[r, c], nxt[r, c]
+    has_a, has_b = a >= 0, b < m
+    xa, xb = x[r, np.maximum(a, 0)], x[r, np.minimum(b, m - 1)]
+    both = has_a & has_b
+    slope = (xb - xa) / np.where(both, b - a, 1)
     value = np.where(
-        has_prev & has_next, interp, np.where(has_prev, xp, np.where(has_next, xn, med))
+        both, slope * (c - a) + xa, np.where(has_a, xa, np.where(has_b, xb, med[r, c]))
     )
-    return np.where(bad, value, x)
+    out = x.copy()
+    out[r, c] = value
+    return out
 
 
 def hampel_filter(

@@ -77,3 +77,49 @@ class SlidingHampel:
         med = np.concatenate([med_e[:, :h], self._med[:, a:b], med_e[:, h:]], axis=1)
         mad = np.concatenate([mad_e[:, :h], self._mad[:, a:b], mad_e[:, h:]], axis=1)
         return med, mad
+
+
+def _edge_stats(edges: np.ndarray, counts: np.ndarray, ws: int) -> tuple[np.ndarray, np.ndarray]:
+    """Median and MAD of inf-padded local windows `(..., k, ws)` holding `counts` (k,) values."""
+    shape = edges.shape
+    base = np.arange(shape[-2]) * ws
+    lo, hi = base + (counts - 1) // 2, base + counts // 2
+    s = np.sort(edges, axis=-1).reshape(*shape[:-2], -1)
+    med = 0.5 * (s[..., lo] + s[..., hi])
+    s = np.sort(np.abs(edges - med[..., None]), axis=-1).reshape(*shape[:-2], -1)
+    return med, MAD_SCALE * (0.5 * (s[..., lo] + s[..., hi]))
+
+
+def sliding_local_stats(
+    tau: np.ndarray, window: int, hampel_window: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Local median and MAD `(J, n, m)` of every window `tau[j : j+m]` of a finite
+    series `tau` `(T, n)`, `J = T - m + 1`: the batch form of `SlidingHampel`.
+
+    Each sample's centred statistics are computed once and shared by the
+    windows that hold it; only the truncated windows at the ends are per window.
+    """
+    m, ws, h = window, hampel_window, (hampel_window - 1) // 2
+    t_len, n = tau.shape
+    n_win = t_len - m + 1
+    series = np.moveaxis(tau, 0, 1)  # (n, T)
+    centred_med, centred_mad = _edge_stats(
+        sliding_window_view(series, ws, axis=1), np.full(t_len - 2 * h, ws), ws
+    )  # (n, T-2h): samples h..T-1-h
+    inner_med = sliding_window_view(centred_med, m - 2 * h, axis=1)[:, :n_win]
+    inner_mad = sliding_window_view(centred_mad, m - 2 * h, axis=1)[:, :n_win]
+    if h == 0:
+        return np.moveaxis(inner_med, 0, 1), np.moveaxis(inner_mad, 0, 1)
+    pad = np.full((n, n_win, h), np.inf)
+    heads = sliding_window_view(series, 2 * h, axis=1)  # windows' first / last 2h samples
+    left = np.concatenate([pad, heads[:, :n_win]], axis=2)
+    right = np.concatenate([heads[:, m - 2 * h : m - 2 * h + n_win], pad], axis=2)
+    lmed, lmad = _edge_stats(
+        sliding_window_view(left, ws, axis=2)[:, :, :h], np.arange(h + 1, 2 * h + 1), ws
+    )
+    rmed, rmad = _edge_stats(
+        sliding_window_view(right, ws, axis=2)[:, :, :h], np.arange(2 * h, h, -1), ws
+    )
+    med = np.concatenate([lmed, inner_med, rmed], axis=2)  # (n, J, m)
+    mad = np.concatenate([lmad, inner_mad, rmad], axis=2)
+    return np.moveaxis(med, 0, 1), np.moveaxis(mad, 0, 1)
