@@ -1,0 +1,424 @@
+"""Virtual hits: a rubber mallet head flown into a link, or a force pulse, with ground truth.
+
+Mallet mode: a free body (the Stanley 51-104 head: rubber cylinder, 0.5 kg, 64 mm face)
+starts :data:`STANDOFF` m before the point and flies along ``direction`` at ``speed`` (gravity
+compensated: a straight swing). Every physics step while it is out, the normal forces of all
+its contacts (``mj_contactForce``) are summed: ``t_contact`` is the first step with contact,
+``peak_force`` the largest sum, ``impulse`` the sum integrated over time. Once contact has
+ended (3 steps without contact) its collisions are switched off, so it cannot strike twice,
+and it is parked again 0.1 s later. A mallet that meets nothing within 0.5 s is a miss.
+
+Pulse mode: a half-sine force along ``direction`` at ``point`` (fixed on the link), with the
+given impulse and duration, applied through ``xfrc_applied``; its samples are normalised so
+the applied impulse is exact. Ground truth is the applied force.
+
+Intensities (mallet speed in m/s; pulse impulse in N·s) and what they measure (docs/sim.md):
+see :data:`INTENSITY_SPEED`, :data:`INTENSITY_IMPULSE`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import mujoco
+import numpy as np
+
+from . import model as _model
+from ._geometry import frame_from_z, mat_to_quat
+from .config import SimConfig
+from .robot import LINKS
+
+Intensity = Literal["light", "medium", "hard"]
+HitMode = Literal["mallet", "pulse"]
+HitStatus = Literal["pending", "flying", "contact", "done", "missed"]
+
+INTENSITY_SPEED: dict[str, float] = {"light": 1.0, "medium": 2.0, "hard": 4.0}
+INTENSITY_IMPULSE: dict[str, float] = {"light": 0.6, "medium": 1.2, "hard": 2.4}
+STANDOFF = 0.03  # m between the face and the point at launch
+MISS_AFTER = 0.5  # s
+CONTACT_GAP_STEPS = 3
+LEAVE_TIME = 0.1  # s of flight after contact before parking
+MAX_CONTACT = 0.2  # s: a mallet still touching after this is withdrawn
+
+
+@dataclass
+class HitRecord:
+    """Ground truth of one hit. Times in s of the session clock; ``point`` and ``direction``
+    (3,) in the world frame at launch (m, unit); ``peak_force`` N; ``impulse`` N·s.
+    ``t_contact``/``t_end`` are None until contact starts/ends (and stay None for a miss)."""
+
+    hit_id: int
+    link: str
+    mode: HitMode
+    point: tuple[float, float, float]
+    direction: tuple[float, float, float]
+    speed: float | None
+    t_request: float
+    duration: float | None = None
+    target_impulse: float | None = None  # pulse mode: the impulse asked for (N·s)
+    t_launch: float | None = None
+    t_contact: float | None = None
+    t_end: float | None = None
+    peak_force: float = 0.0
+    impulse: float = 0.0
+    status: HitStatus = "pending"
+    contact_links: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        """JSON-able dict (lists and plain floats)."""
+        return {
+            "hit_id": self.hit_id,
+            "link": self.link,
+            "mode": self.mode,
+            "point": [float(v) for v in self.point],
+            "direction": [float(v) for v in self.direction],
+            "speed": self.speed,
+            "duration": self.duration,
+            "target_impulse": self.target_impulse,
+            "t": self.t_request,
+            "t_request": self.t_request,
+            "t_launch": self.t_launch,
+            "t_contact": self.t_contact,
+            "t_end": self.t_end,
+            "peak_force": float(self.peak_force),
+            "impulse": float(self.impulse),
+            "status": self.status,
+            "contact_links": list(self.contact_links),
+        }
+
+
+@dataclass
+class _Flight:
+    record: HitRecord
+    mallet: int | None  # index into the mallet pool; None for a pulse
+    forces: np.ndarray | None = None  # pulse samples (N), one per physics step
+    step: int = 0
+    gap_steps: int = 0
+    last_contact: float | None = None
+    leave_at: float | None = None
+    body: int = -1
+    local_point: np.ndarray | None = None
+
+
+def _vector(value, name: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float).reshape(3)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be 3 numbers (world frame, m), got {value!r}") from None
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return arr
+
+
+class HitManager:
+    """Plans, launches and follows hits inside one simulator (owns the mallet pool)."""
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, cfg: SimConfig) -> None:
+        self.m, self.d, self.cfg = model, data, cfg
+        self.records: list[HitRecord] = []
+        self.pending: list[HitRecord] = []
+        self.flights: list[_Flight] = []
+        self.mallet_names = names = _model.mallet_names(cfg)
+        self.mallet_body = [model.body(n).id for n in names]
+        self.mallet_geom = np.array([model.geom(f"{n}_head").id for n in names])
+        self.mallet_qadr = [model.jnt_qposadr[model.body_jntadr[b]] for b in self.mallet_body]
+        self.mallet_vadr = [model.jnt_dofadr[model.body_jntadr[b]] for b in self.mallet_body]
+        self.mallet_busy = [False] * len(names)
+        self.parked_qpos = [
+            np.concatenate([_model.park_position(i), [1.0, 0, 0, 0]]) for i in range(len(names))
+        ]
+        self._geom_link = [
+            mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, model.geom_bodyid[g]) or ""
+            for g in range(model.ngeom)
+        ]
+        self._force6 = np.zeros(6)
+        self._pulse_bodies: set[int] = set()
+        self._next_id = 1
+        self._reaim: dict[int, object] = {}
+        for i in range(len(names)):
+            self._park(i)
+
+    # ----------------------------------------------------------------- planning
+    def plan(
+        self,
+        link: str,
+        now: float,
+        intensity: Intensity | None = "hard",
+        speed: float | None = None,
+        impulse: float | None = None,
+        point=None,
+        direction=None,
+        mode: HitMode = "mallet",
+        at: float | None = None,
+        duration: float | None = None,
+    ) -> HitRecord:
+        if not isinstance(link, str) or link not in LINKS:
+            raise ValueError(f"unknown link {link!r}; links: {', '.join(LINKS)}")
+        body = self.m.body(link).id
+        geoms = self._link_geoms(body)
+        if len(geoms) == 0:
+            raise ValueError(f"link {link!r} has no collision geometry to hit")
+        if mode not in ("mallet", "pulse"):
+            raise ValueError(f"mode must be 'mallet' or 'pulse', got {mode!r}")
+        if speed is not None and impulse is not None:
+            raise ValueError("give speed or impulse, not both")
+        if speed is not None and mode == "pulse":
+            raise ValueError("speed applies to mode='mallet'; a pulse takes impulse=")
+        for name, v in (("speed", speed), ("impulse", impulse), ("duration", duration)):
+            if v is not None and not (
+                isinstance(v, int | float) and math.isfinite(v) and 0 < v <= 50
+            ):
+                raise ValueError(f"{name} must be a number in (0, 50], got {v!r}")
+        if speed is None and impulse is None:
+            if intensity not in INTENSITY_SPEED:
+                raise ValueError(
+                    f"intensity must be one of {tuple(INTENSITY_SPEED)}, got {intensity!r}"
+                )
+            if mode == "mallet":
+                speed = INTENSITY_SPEED[intensity]
+            else:
+                impulse = INTENSITY_IMPULSE[intensity]
+        if mode == "mallet" and speed is None:
+            speed = float(impulse) / _model.MALLET_MASS  # impulse sets the head's momentum
+        if at is not None and not (isinstance(at, int | float) and math.isfinite(at)):
+            raise ValueError(f"at must be a session time in s, got {at!r}")
+        pnt, vec = self._aim(body, geoms, point, direction)
+        rec = HitRecord(
+            hit_id=self._next_id,
+            link=link,
+            mode=mode,
+            point=tuple(pnt),
+            direction=tuple(vec),
+            speed=None if mode == "pulse" else float(speed),
+            t_request=max(float(now), float(at)) if at is not None else float(now),
+            duration=(duration or self.cfg.pulse_duration) if mode == "pulse" else None,
+            target_impulse=float(impulse) if mode == "pulse" else None,
+        )
+        if point is None and rec.t_request > now:
+            # Aimed again at launch: the link may have moved by then.
+            self._reaim[rec.hit_id] = direction
+        self._next_id += 1
+        self.records.append(rec)
+        self.pending.append(rec)
+        return rec
+
+    def _link_geoms(self, body: int) -> np.ndarray:
+        m = self.m
+        return np.flatnonzero((m.geom_bodyid == body) & (m.geom_group == 0))
+
+    def _aim(self, body: int, geoms: np.ndarray, point, direction) -> tuple[np.ndarray, np.ndarray]:
+        """Point on the link's surface and unit direction into it (world frame)."""
+        d = self.d
+        vol = np.prod(self.m.geom_size[geoms], axis=1)
+        centre = d.geom_xpos[geoms[np.argmax(vol)]].copy()
+        if direction is not None:
+            vec = _vector(direction, "direction")
+            norm = np.linalg.norm(vec)
+            if norm < 1e-9:
+                raise ValueError("direction must not be zero")
+            vec = vec / norm
+        if point is not None:
+            pnt = _vector(point, "point")
+            if direction is None:
+                vec = centre - pnt
+                if np.linalg.norm(vec) < 1e-6:
+                    vec = self._candidates(centre)[0]
+                vec = vec / np.linalg.norm(vec)
+            return pnt, vec
+        candidates = [vec] if direction is not None else self._candidates(centre)
+        for cand in candidates:
+            hit = self._ray_to_link(centre, cand, body)
+            if hit is not None:
+                return hit, cand
+        # Occluded from every side tried: aim at the link's own surface regardless.
+        cand = candidates[0]
+        origin = centre - 2.0 * cand
+        dists = [
+            mujoco.mju_rayGeom(
+                d.geom_xpos[g],
+                d.geom_xmat[g],
+                self.m.geom_size[g],
+                origin,
+                cand,
+                int(self.m.geom_type[g]),
+            )
+            for g in geoms
+        ]
+        dists = [x for x in dists if x >= 0]
+        return (origin + cand * min(dists) if dists else centre), cand
+
+    def _candidates(self, centre: np.ndarray) -> list[np.ndarray]:
+        """Directions into the link, best first: inwards towards the torso's vertical axis,
+        then from the front, the sides, behind, above and below."""
+        axis = self.d.xpos[self.m.body("pelvis_link").id]
+        out = []
+        radial = centre[:2] - axis[:2]
+        if np.linalg.norm(radial) > 0.05:
+            out.append(np.array([-radial[0], -radial[1], 0.0]) / np.linalg.norm(radial))
+        for v in ((-1, 0, 0), (0, 1, 0), (0, -1, 0), (1, 0, 0), (0, 0, -1), (0, 0, 1)):
+            out.append(np.array(v, dtype=float))
+        return out
+
+    def _ray_to_link(self, centre: np.ndarray, vec: np.ndarray, body: int) -> np.ndarray | None:
+        origin = centre - 2.0 * vec
+        gid = np.array([-1], dtype=np.int32)
+        group = np.array([1, 0, 0, 0, 0, 0], dtype=np.uint8)
+        dist = mujoco.mj_ray(self.m, self.d, origin, vec, group, 1, -1, gid)
+        if dist < 0 or gid[0] < 0 or self.m.geom_bodyid[gid[0]] != body:
+            return None
+        return origin + dist * vec
+
+    # ----------------------------------------------------------------- running
+    @property
+    def active(self) -> bool:
+        return bool(self.flights)
+
+    def start_cycle(self, now: float) -> None:
+        """Launch the pending hits that are due (at a control-cycle boundary)."""
+        for rec in list(self.pending):
+            if rec.t_request > now + 1e-9:
+                continue
+            if rec.hit_id in self._reaim:
+                body = self.m.body(rec.link).id
+                pnt, vec = self._aim(
+                    body, self._link_geoms(body), None, self._reaim.pop(rec.hit_id)
+                )
+                rec.point, rec.direction = tuple(pnt), tuple(vec)
+            if rec.mode == "pulse":
+                self.pending.remove(rec)
+                self._launch_pulse(rec, now)
+                continue
+            free = next((i for i, busy in enumerate(self.mallet_busy) if not busy), None)
+            if free is None:
+                break  # waits for a mallet to come back
+            self.pending.remove(rec)
+            self._launch_mallet(rec, free, now)
+
+    def _launch_mallet(self, rec: HitRecord, index: int, now: float) -> None:
+        m, d = self.m, self.d
+        vec = np.asarray(rec.direction)
+        start = np.asarray(rec.point) - vec * (_model.MALLET_HALF_LENGTH + STANDOFF)
+        qa, va = self.mallet_qadr[index], self.mallet_vadr[index]
+        d.qpos[qa : qa + 3] = start
+        d.qpos[qa + 3 : qa + 7] = mat_to_quat(frame_from_z(vec))
+        d.qvel[va : va + 3] = rec.speed * vec
+        d.qvel[va + 3 : va + 6] = 0.0
+        m.geom_contype[self.mallet_geom[index]] = 2
+        self.mallet_busy[index] = True
+        rec.t_launch, rec.status = now, "flying"
+        self.flights.append(_Flight(rec, index))
+
+    def _launch_pulse(self, rec: HitRecord, now: float) -> None:
+        dt = self.m.opt.timestep
+        n = max(1, round(rec.duration / dt))
+        w = np.sin(math.pi * (np.arange(n) + 0.5) / n)
+        forces = rec.target_impulse * w / (w.sum() * dt)
+        body = self.m.body(rec.link).id
+        rot = self.d.xmat[body].reshape(3, 3)
+        local = rot.T @ (np.asarray(rec.point) - self.d.xpos[body])
+        rec.t_launch, rec.status = now, "flying"
+        self.flights.append(_Flight(rec, None, forces=forces, body=body, local_point=local))
+
+    def before_step(self) -> None:
+        """Set this step's pulse forces (xfrc_applied) on the links being pushed."""
+        d = self.d
+        for b in self._pulse_bodies:
+            d.xfrc_applied[b] = 0.0
+        self._pulse_bodies.clear()
+        for f in self.flights:
+            if f.forces is None or f.step >= len(f.forces):
+                continue
+            rot = d.xmat[f.body].reshape(3, 3)
+            point = d.xpos[f.body] + rot @ f.local_point
+            force = f.forces[f.step] * np.asarray(f.record.direction)
+            d.xfrc_applied[f.body, :3] += force
+            d.xfrc_applied[f.body, 3:] += np.cross(point - d.xipos[f.body], force)
+            self._pulse_bodies.add(f.body)
+
+    def after_step(self, t0: float) -> None:
+        """Account the step that started at session time ``t0``."""
+        dt = self.m.opt.timestep
+        forces = self._mallet_forces()
+        done = []
+        for f in self.flights:
+            rec = f.record
+            if f.forces is not None:  # pulse
+                if f.step < len(f.forces):
+                    if rec.t_contact is None:
+                        rec.t_contact, rec.status = t0, "contact"
+                    rec.peak_force = max(rec.peak_force, float(f.forces[f.step]))
+                    rec.impulse += float(f.forces[f.step]) * dt
+                    if rec.link not in rec.contact_links:
+                        rec.contact_links.append(rec.link)
+                f.step += 1
+                if f.step >= len(f.forces):
+                    rec.t_end, rec.status = t0 + dt, "done"
+                    done.append(f)
+                continue
+            total, links = forces.get(f.mallet, (0.0, []))
+            if f.leave_at is not None:
+                if t0 >= f.leave_at:
+                    done.append(f)
+                continue
+            if total > 0.0:
+                if rec.t_contact is None:
+                    rec.t_contact, rec.status = t0, "contact"
+                rec.peak_force = max(rec.peak_force, total)
+                rec.impulse += total * dt
+                f.last_contact, f.gap_steps = t0, 0
+                for name in links:
+                    if name not in rec.contact_links:
+                        rec.contact_links.append(name)
+                if t0 - rec.t_contact > MAX_CONTACT:
+                    self._withdraw(f, t0 + dt)
+            elif rec.t_contact is not None:
+                f.gap_steps += 1
+                if f.gap_steps >= CONTACT_GAP_STEPS:
+                    self._withdraw(f, f.last_contact + dt)
+            elif t0 - rec.t_launch > MISS_AFTER:
+                rec.status = "missed"
+                done.append(f)
+        for f in done:
+            self.flights.remove(f)
+            if f.mallet is not None:
+                self._park(f.mallet)
+        if not self.flights:
+            for b in self._pulse_bodies:
+                self.d.xfrc_applied[b] = 0.0
+            self._pulse_bodies.clear()
+
+    def _withdraw(self, f: _Flight, t_end: float) -> None:
+        f.record.t_end, f.record.status = t_end, "done"
+        self.m.geom_contype[self.mallet_geom[f.mallet]] = 0
+        f.leave_at = t_end + LEAVE_TIME
+
+    def _mallet_forces(self) -> dict[int, tuple[float, list[str]]]:
+        """Per busy mallet index: summed contact normal force (N) and the links touched."""
+        d = self.d
+        if d.ncon == 0:
+            return {}
+        pairs = d.contact.geom[: d.ncon]
+        out: dict[int, tuple[float, list[str]]] = {}
+        for idx, g in enumerate(self.mallet_geom):
+            if not self.mallet_busy[idx]:
+                continue
+            rows = np.flatnonzero((pairs[:, 0] == g) | (pairs[:, 1] == g))
+            if len(rows) == 0:
+                continue
+            total, links = 0.0, []
+            for r in rows:
+                mujoco.mj_contactForce(self.m, d, int(r), self._force6)
+                total += self._force6[0]
+                other = pairs[r, 1] if pairs[r, 0] == g else pairs[r, 0]
+                links.append(self._geom_link[other])
+            out[idx] = (max(total, 0.0), links)
+        return out
+
+    def _park(self, index: int) -> None:
+        qa, va = self.mallet_qadr[index], self.mallet_vadr[index]
+        self.d.qpos[qa : qa + 7] = self.parked_qpos[index]
+        self.d.qvel[va : va + 6] = 0.0
+        self.m.geom_contype[self.mallet_geom[index]] = 0
+        self.mallet_busy[index] = False

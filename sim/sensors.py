@@ -1,0 +1,59 @@
+"""What the servos report: the Perception layer's input, vectorised across joints.
+
+Each control cycle, per joint (arrays (n,), :data:`sim.robot.JOINTS` order):
+
+- position: true angle + encoder jitter (``position_noise`` counts std), rounded to the
+  encoder count (2π / pulses per rev: 1.25e-5 rad for H54, 2.07e-5 rad for H42);
+- velocity: true rate + noise, rounded to the velocity unit (1 motor rev/min over the
+  gear ratio: 2.09e-4 rad/s for H54, 3.45e-4 rad/s for H42);
+- torque: the servo's actuator force (what its current sensor measures) + noise, rounded to
+  the current unit times the torque constant (0.077 / 0.072 / 0.016 N·m for 200 W / 100 W /
+  20 W); with probability ``glitch_rate`` per sample a single-sample outlier of
+  ``glitch_scale`` x U(0.2, 1) x torque limit, random sign, is added to it.
+
+All draws come from one ``numpy.random.Generator`` and every cycle draws the same number of
+values whatever happens, so a seed fixes the readings bit for bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .config import SimConfig
+from .robot import JOINTS
+
+
+class SensorModel:
+    """Turns true joint state into servo readings."""
+
+    def __init__(self, cfg: SimConfig, rng: np.random.Generator) -> None:
+        self.cfg = cfg
+        self.rng = rng
+        sc = [j.servo_class for j in JOINTS]
+        self.q_lsb = np.array([s.position_lsb for s in sc])
+        self.qd_lsb = np.array([s.velocity_lsb for s in sc])
+        self.tau_lsb = np.array([s.torque_lsb for s in sc])
+        self.tau_limit = np.array([s.torque_limit for s in sc])
+        self.n = len(JOINTS)
+        self._lsb = np.stack([self.q_lsb, self.qd_lsb, self.tau_lsb])  # (3, n)
+        self._inv_lsb = 1.0 / self._lsb
+        self._sigma = np.array([[cfg.position_noise], [cfg.velocity_noise], [cfg.torque_noise]])
+        self._true = np.empty((3, self.n))
+
+    def read(
+        self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(q, qd, tau) true, (n,) each -> measured (q rad, qd rad/s, tau N·m), new arrays."""
+        n = self.n
+        noise = self.rng.standard_normal((3, n))
+        u = self.rng.random((3, n))  # glitch: occurs, size, sign
+        true = self._true
+        true[0], true[1], true[2] = q, qd, tau
+        # Noise in LSB, then rounding to the reading's quantum, all three signals at once.
+        meas = np.round(true * self._inv_lsb + self._sigma * noise) * self._lsb
+        glitch = np.flatnonzero(u[0] < self.cfg.glitch_rate)
+        if glitch.size:
+            sign = np.where(u[2, glitch] < 0.5, -1.0, 1.0)
+            size = (0.2 + 0.8 * u[1, glitch]) * sign * self.cfg.glitch_scale
+            meas[2, glitch] += size * self.tau_limit[glitch]
+        return meas[0], meas[1], meas[2]

@@ -1,0 +1,164 @@
+"""The virtual mallet and the force pulse: ground truth and what the joints feel."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy.signal import medfilt
+
+from sim import SimConfig, Simulator
+
+WRIST = "r_arm_wr_p_link"
+
+
+def _torques(samples):
+    # A 3-sample median removes the sensor's single-sample glitches before comparing.
+    return medfilt(np.array([x.tau for x in samples]), (3, 1))
+
+
+@pytest.fixture(scope="module")
+def wrist_hit():
+    s = Simulator(SimConfig(seed=5))
+    idle = s.run(1.0)
+    hid = s.hit(WRIST, intensity="hard")
+    after = s.run(0.6)
+    return s, hid, idle, after
+
+
+def test_wrist_hit_records_contact(wrist_hit):
+    s, hid, _, _ = wrist_hit
+    (rec,) = s.hits
+    assert rec.hit_id == hid and rec.link == WRIST and rec.status == "done"
+    assert rec.t_launch == pytest.approx(1.0)
+    assert rec.t_launch < rec.t_contact < rec.t_end < rec.t_contact + 0.05
+    assert WRIST in rec.contact_links
+    assert rec.peak_force > 100.0  # N
+    assert 1.0 < rec.impulse < 5.0  # N·s: about the head's momentum (0.5 kg x 4 m/s) and more
+    d = np.asarray(rec.direction)
+    assert np.linalg.norm(d) == pytest.approx(1.0)
+    # The point is on the wrist's surface, in front of the robot's right side.
+    assert rec.point[0] > 0.1 and rec.point[1] < -0.1
+    json.dumps(rec.to_dict(), allow_nan=False)
+
+
+def test_wrist_hit_makes_torque_transient_on_9_11_13(wrist_hit):
+    s, _, idle, after = wrist_hit
+    base = _torques(idle[-60:])
+    median = np.median(base, axis=0)
+    sigma = 1.4826 * np.median(np.abs(base - median), axis=0)
+    sigma = np.maximum(sigma, [j.servo_class.torque_lsb for j in s.joints])
+    peak = np.abs(_torques(after[:40]) - median).max(axis=0)
+    for jid in (9, 11, 13):
+        i = s.joint_index(jid)
+        assert peak[i] > 8 * sigma[i], f"joint {jid}: {peak[i]:.3f} vs noise {sigma[i]:.3f}"
+    # A hit on the right wrist leaves the left leg alone.
+    for jid in (18, 20, 22):
+        i = s.joint_index(jid)
+        assert peak[i] < 6 * sigma[i]
+
+
+def test_mallet_hits_once_and_leaves(wrist_hit):
+    s, _, _, after = wrist_hit
+    pelvis = s.data.body("pelvis_link").xpos
+    assert np.linalg.norm(s.data.body("mallet").xpos - pelvis) > 3.0
+    assert not s.hit_active
+    assert all(b not in ("mallet",) for pair in s.contacts() for b in pair)
+    # The arm settles back onto its desired pose: nothing keeps pushing it.
+    q, q_des = after[-1].q, after[-1].q_des
+    assert np.abs(q - q_des).max() < 0.01
+
+
+def _peak(link, intensity):
+    s = Simulator(SimConfig(seed=2))
+    s.run(0.2)
+    s.hit(link, intensity=intensity)
+    s.run(0.25)
+    return s.hits[0]
+
+
+@pytest.mark.parametrize("link", [WRIST, "r_leg_hip_p_link", "head_p_link"])
+def test_intensities_are_ordered(link):
+    recs = [_peak(link, i) for i in ("light", "medium", "hard")]
+    assert all(r.t_contact is not None for r in recs)
+    forces = [r.peak_force for r in recs]
+    impulses = [r.impulse for r in recs]
+    assert forces[0] < forces[1] < forces[2]
+    assert impulses[0] < impulses[1] < impulses[2]
+    assert forces[0] > 30.0
+
+
+def test_pulse_mode_is_exact_and_repeatable():
+    def run():
+        s = Simulator(SimConfig(seed=4, glitch_rate=0.0))
+        s.run(0.5)
+        s.hit(WRIST, mode="pulse", impulse=0.8, duration=0.01, direction=(0, 1, 0))
+        samples = s.run(0.3)
+        return s, samples
+
+    s, samples = run()
+    (rec,) = s.hits
+    assert rec.mode == "pulse" and rec.status == "done"
+    assert rec.impulse == pytest.approx(0.8, rel=1e-9)
+    assert rec.peak_force == pytest.approx(math.pi * 0.8 / (2 * 0.01), rel=0.02)
+    assert rec.t_end - rec.t_contact == pytest.approx(0.01)
+    i = s.joint_index(11)
+    tau = np.array([x.tau[i] for x in samples])
+    assert np.ptp(tau) > 0.5
+    _, samples2 = run()
+    assert np.array_equal(tau, np.array([x.tau[i] for x in samples2]))
+
+
+def test_explicit_speed_point_direction_and_at():
+    s = Simulator(SimConfig(seed=1))
+    s.run(0.1)
+    pelvis = s.data.body("pelvis_link").xpos
+    hid = s.hit("chest_link", speed=1.5, direction=(-1, 0, 0), at=0.5)
+    s.run(0.3)
+    assert s.hits[0].t_launch is None  # not yet
+    s.run(0.5)
+    rec = s.hits[0]
+    assert rec.hit_id == hid and rec.speed == 1.5
+    assert rec.t_launch == pytest.approx(0.5, abs=0.008)
+    assert rec.t_contact is not None and rec.point[0] > pelvis[0]
+    s.hit(WRIST, impulse=1.0)  # mallet momentum 1 N·s -> 2 m/s
+    assert s.hits[-1].speed == pytest.approx(2.0)
+    point = np.asarray(s.hits[0].point)
+    s.hit("chest_link", point=point, speed=1.0)
+    s.run(0.4)
+    assert all(r.status == "done" for r in s.hits)
+
+
+def test_three_hits_in_fast_succession():
+    s = Simulator(SimConfig(seed=1))
+    s.run(0.2)
+    for k, (link, intensity) in enumerate(
+        [(WRIST, "light"), ("l_leg_hip_y_link", "medium"), ("r_leg_an_r_link", "hard")]
+    ):
+        s.hit(link, intensity=intensity, at=0.2 + 0.02 * k)
+    s.run(0.5)
+    assert [r.status for r in s.hits] == ["done"] * 3
+    assert [r.t_contact < 0.3 for r in s.hits] == [True] * 3
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"link": "r_arm_hand_link"}, "r_arm_hand_link"),
+        ({"link": "imu_link"}, "imu_link"),
+        ({"link": WRIST, "intensity": "brutal"}, "intensity"),
+        ({"link": WRIST, "speed": 1.0, "impulse": 1.0}, "speed or impulse"),
+        ({"link": WRIST, "speed": -1.0}, "speed"),
+        ({"link": WRIST, "mode": "laser"}, "mode"),
+        ({"link": WRIST, "direction": (0, 0, 0)}, "direction"),
+        ({"link": WRIST, "point": (0, float("nan"), 0)}, "point"),
+        ({"link": WRIST, "mode": "pulse", "speed": 1.0}, "speed"),
+        ({"link": WRIST, "at": "soon"}, "at"),
+    ],
+)
+def test_bad_hits_raise_naming_the_problem(kwargs, message):
+    s = Simulator(SimConfig())
+    with pytest.raises(ValueError, match=message):
+        s.hit(**kwargs)
+    assert s.hits == []
+    s.step()  # still runs
