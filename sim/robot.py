@@ -317,3 +317,16 @@ DEFAULT_POSE: dict[str, float] = {
     "r_arm_el_y": 0.0,
     "l_arm_el_y": 0.0,
 }
+
+
+def detector_calibration() -> dict[str, tuple[float, float, float]]:
+    """Detector settings that calibrate the paper's preset to these sensors.
+
+    A position change or tracking error must exceed 2.5 counts of the coarsest
+    encoder (the 20 W servos') to count: at rest the encoders flicker by one
+    count, and without a floor that flicker, meeting torque noise by chance,
+    flags an idle joint about once a second. Impacts move joints by hundreds
+    of counts, so the floor costs no detection (tests/test_sim_detector.py).
+    """
+    lsb = max(s.position_lsb for s in SERVO_CLASSES.values())
+    return {"floor": (2.5 * lsb, 2.5 * lsb, 0.0)}

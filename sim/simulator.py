@@ -170,9 +170,12 @@ class Simulator:
 
     # ------------------------------------------------------------------ reaction hooks
     def hold(self, names: Iterable[JointRef] | JointRef) -> None:
-        """Hold the given joints (names or IDs) at their current measured position."""
+        """Hold the given joints (names or IDs) where they are commanded now: the
+        manoeuvre stops (the paper's Execution layer). Commanding the measured
+        position instead would step every joint by its gravity sag, which the
+        detector then sees as a new collision."""
         idx = robot.index_of(names)
-        current = self._last.q if self._last is not None else self.true_state()[0]
+        current = self._last.q_des if self._last is not None else self.true_state()[0]
         self._hold_q[idx] = current[idx]
         self._held[idx] = True
         self._any_held = bool(self._held.any())

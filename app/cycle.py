@@ -1,0 +1,105 @@
+"""One control cycle as the loop hands it to the sinks, and its `GET /api/state` form.
+
+A `Cycle` is immutable once published: sinks on other threads may keep it. Its
+JSON is built lazily, once, by whichever consumer asks first (never the loop).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from app.sources import JointSpec, SourceCycle
+
+__all__ = ["Cycle", "jsonable_array", "state_dict"]
+
+
+@dataclass(frozen=True, eq=False)
+class Cycle:
+    """Everything known about control cycle `index` at session time `t` (s).
+
+    `out` is the detector's `StepOutput`; `planned` and `held` are `(n,)` bool in
+    `joints` order.
+    """
+
+    index: int
+    t: float
+    sample: SourceCycle
+    out: Any
+    planned: np.ndarray
+    held: np.ndarray
+    stop_latched: bool
+    policy: str
+    source: str
+    joints: Sequence[JointSpec]
+    wall_time: float = 0.0  # s since the epoch when the loop published the cycle
+    _cache: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    def state(self) -> dict[str, Any]:
+        """The `GET /api/state` object (JSON-safe: non-finite numbers are null)."""
+        s = self._cache.get("state")
+        if s is None:
+            s = self._cache["state"] = state_dict(self)
+        return s
+
+    def state_json(self) -> str:
+        """`state()` as JSON text, cached so that every stream client shares one encoding."""
+        s = self._cache.get("json")
+        if s is None:
+            s = self._cache["json"] = json.dumps(self.state(), allow_nan=False)
+        return s
+
+
+def jsonable_array(a: np.ndarray) -> list[Any]:
+    """`a.tolist()` with NaN and ±inf as None (JSON has no non-finite numbers)."""
+    a = np.asarray(a)
+    if a.dtype.kind == "f":
+        bad = ~np.isfinite(a)
+        if bad.any():
+            a = a.astype(object)
+            a[bad] = None
+    return a.tolist()
+
+
+def state_dict(c: Cycle) -> dict[str, Any]:
+    out, s = c.out, c.sample
+    cols = {
+        "position": jsonable_array(s.q),
+        "velocity": jsonable_array(s.qd),
+        "torque": jsonable_array(s.tau),
+        "desired": jsonable_array(s.q_des),
+        "values": jsonable_array(out.values),
+        "thresholds": jsonable_array(out.thresholds),
+        "conditions": np.asarray(out.conditions, dtype=bool).tolist(),
+        "collision": np.asarray(out.collision, dtype=bool).tolist(),
+        "fault": np.asarray(out.fault, dtype=bool).tolist(),
+        "ranges": jsonable_array(out.ranges),
+        "excess_torque": jsonable_array(out.excess_torque),
+        "filtered_torque": jsonable_array(out.filtered_torque),
+        "outliers": np.asarray(out.outliers, dtype=int).tolist(),
+        "planned": c.planned.tolist(),
+        "held": c.held.tolist(),
+    }
+    keys = list(cols)
+    rows = zip(*cols.values())
+    joints = [
+        {"id": j.id, "name": j.name, **dict(zip(keys, row))} for j, row in zip(c.joints, rows)
+    ]
+    collision = cols["collision"]
+    return {
+        "t": c.t,
+        "cycle": c.index,
+        "wall_time": c.wall_time,
+        "ready": bool(out.ready),
+        "source": c.source,
+        "policy": c.policy,
+        "stop_latched": c.stop_latched,
+        "collision": any(collision),
+        "collided": [j.id for j, f in zip(c.joints, collision) if f],
+        "held": [j.name for j, h in zip(c.joints, cols["held"]) if h],
+        "joints": joints,
+    }

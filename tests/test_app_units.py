@@ -1,0 +1,252 @@
+"""The app's pure parts: settings, reaction policies, stream queues, input checks, CLI errors."""
+
+from __future__ import annotations
+
+import asyncio
+import types
+
+import numpy as np
+import pytest
+
+from app.cli import main
+from app.errors import InvalidInput
+from app.reaction import CHAINS, Reaction, chain_of
+from app.settings import AppSettings, load_settings
+from app.sinks import StreamHub
+from app.sources import JointSpec
+from app.validate import check_hit, check_planned, check_targets
+
+NAMES = ["r_arm_sh_p1", "r_arm_wr_p", "l_arm_sh_p1", "r_leg_kn_p", "l_leg_an_r", "head_y"]
+NAMES += ["torso_y"]
+
+
+# -- settings ----------------------------------------------------------------------------------
+
+
+def test_defaults_bind_localhost():
+    s = AppSettings()
+    assert (s.host, s.port, s.viser_port, s.policy, s.token) == (
+        "127.0.0.1",
+        8000,
+        8080,
+        "hold",
+        None,
+    )
+
+
+def test_toml_env_and_flags_precedence(tmp_path):
+    f = tmp_path / "jg.toml"
+    f.write_text(
+        '[app]\nport = 9001\npolicy = "stop"\n[detector]\nwindow = 30\n[events]\nquiet = 0.5\n'
+    )
+    s = load_settings(f, env={"JOINTGUARD_TOKEN": "from-env"}, policy="monitor", port=None)
+    assert s.port == 9001  # file beats default; a flag not given (None) does not override
+    assert s.policy == "monitor"  # flag beats file
+    assert s.token == "from-env"
+    assert dict(s.detector) == {"window": 30} and dict(s.events) == {"quiet": 0.5}
+    assert load_settings(f, env={"JOINTGUARD_TOKEN": "e"}, token="flag").token == "flag"
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("[app]\nprot = 1\n", "prot"),
+        ("[detectr]\nwindow = 3\n", "detectr"),
+        ('[app]\npolicy = "freeze"\n', "policy"),
+        ("[app]\nport = 70000\n", "port"),
+        ("[app\n", "TOML"),
+    ],
+)
+def test_bad_config_file_names_the_problem(tmp_path, text, needle):
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    with pytest.raises(ValueError, match=needle):
+        load_settings(f, env={})
+
+
+def test_missing_config_file(tmp_path):
+    with pytest.raises(ValueError, match="not found"):
+        load_settings(tmp_path / "nope.toml", env={})
+
+
+# -- reaction ----------------------------------------------------------------------------------
+
+
+def _flags(*names: str) -> np.ndarray:
+    return np.array([n in names for n in NAMES])
+
+
+def test_chains_from_names():
+    assert [chain_of(n) for n in NAMES] == [
+        "right_arm",
+        "right_arm",
+        "left_arm",
+        "right_leg",
+        "left_leg",
+        "head",
+        "torso",
+    ]
+    assert set(Reaction(NAMES, "hold", 1.0).chains) == set(CHAINS)
+    with pytest.raises(ValueError, match="gripper"):
+        chain_of("gripper")
+
+
+def test_hold_holds_the_affected_chain_then_releases():
+    r = Reaction(NAMES, "hold", hold_time=0.5)
+    ch = r.update(1.0, _flags("r_arm_wr_p"))
+    assert set(ch.hold) == {"r_arm_sh_p1", "r_arm_wr_p"} and ch.resume == ()
+    assert set(np.array(NAMES)[r.held]) == {"r_arm_sh_p1", "r_arm_wr_p"}
+    assert r.update(1.3, _flags()).hold == ()  # still inside hold_time: no change
+    ch = r.update(1.6, _flags())
+    assert set(ch.resume) == {"r_arm_sh_p1", "r_arm_wr_p"} and not r.held.any()
+
+
+def test_monitor_never_holds():
+    r = Reaction(NAMES, "monitor", hold_time=0.5)
+    assert r.update(1.0, _flags(*NAMES)).hold == ()
+    assert not r.held.any() and not r.latched
+
+
+def test_stop_latches_until_cleared():
+    r = Reaction(NAMES, "stop", hold_time=0.5)
+    ch = r.update(1.0, _flags("head_y"))
+    assert set(ch.hold) == set(NAMES) and r.latched
+    r.update(50.0, _flags())
+    assert r.held.all() and r.latched  # still latched long after the flag
+    r.clear_stop()
+    ch = r.update(50.1, _flags())
+    assert set(ch.resume) == set(NAMES) and not r.held.any()
+
+
+def test_switching_to_monitor_releases_holds():
+    r = Reaction(NAMES, "hold", hold_time=5.0)
+    r.update(1.0, _flags("head_y"))
+    r.set_policy("monitor")
+    assert r.update(1.1, _flags()).resume == ("head_y",)
+    with pytest.raises(ValueError, match="policy"):
+        r.set_policy("freeze")
+
+
+# -- stream queues -----------------------------------------------------------------------------
+
+
+def test_client_queue_every_nth_and_drops_oldest():
+    async def run():
+        hub = StreamHub(maxlen=4)
+        q = hub.subscribe(every=3)
+        for k in range(30):
+            hub.on_cycle(types.SimpleNamespace(index=k))
+        got = [(await q.get()).index for _ in range(4)]
+        hub.unsubscribe(q)
+        return got, q.dropped, await q.get(), hub.n_clients
+
+    got, dropped, after, n = asyncio.run(run())
+    assert got == [18, 21, 24, 27]  # every 3rd, only the newest 4 kept
+    assert dropped == 6
+    assert after is None and n == 0
+
+
+def test_client_queue_wakes_a_waiting_consumer_from_another_thread():
+    import threading
+
+    async def run():
+        hub = StreamHub()
+        q = hub.subscribe()
+        threading.Timer(0.05, hub.on_cycle, args=(types.SimpleNamespace(index=7),)).start()
+        return (await asyncio.wait_for(q.get(), 5.0)).index
+
+    assert asyncio.run(run()) == 7
+
+
+# -- input checks ------------------------------------------------------------------------------
+
+JOINTS = [
+    JointSpec(13, "r_arm_wr_p", "r_arm_wr_p_link", "20W", -1.25, 1.25, 6.5),
+    JointSpec(28, "head_y", "head_y_link", "20W", -1.57, 1.57, 6.5),
+]
+LINKS = ["r_arm_wr_p_link", "head_y_link"]
+
+
+def _hit(**kw):
+    args = dict(
+        link="r_arm_wr_p_link",
+        intensity=None,
+        speed=None,
+        impulse=None,
+        point=None,
+        direction=None,
+        at=None,
+        mode=None,
+        now=1.0,
+    )
+    args.update(kw)
+    return check_hit(LINKS, **args)
+
+
+@pytest.mark.parametrize(
+    ("kw", "field"),
+    [
+        ({"link": "nose_link"}, "link"),
+        ({"intensity": "enormous"}, "intensity"),
+        ({"speed": -1.0}, "speed"),
+        ({"impulse": float("nan")}, "impulse"),
+        ({"speed": 1.0, "impulse": 1.0}, "speed"),
+        ({"point": [0, 1]}, "point"),
+        ({"direction": [0, 0, 0]}, "direction"),
+        ({"at": 0.5}, "at"),
+        ({"mode": "laser"}, "mode"),
+    ],
+)
+def test_bad_hits_name_the_field(kw, field):
+    with pytest.raises(InvalidInput) as e:
+        _hit(**kw)
+    assert e.value.field == field and field in str(e.value)
+
+
+def test_hit_defaults_to_medium_and_speed_overrides_intensity():
+    assert _hit()["intensity"] == "medium"
+    args = _hit(intensity="hard", speed=2.0)
+    assert args["intensity"] is None and args["speed"] == 2.0
+
+
+def test_targets_and_planned_checks():
+    assert check_targets(JOINTS, {"head_y": 0.5}) == {"head_y": 0.5}
+    with pytest.raises(InvalidInput, match=r"targets\.head_y.*limits"):
+        check_targets(JOINTS, {"head_y": 3.0})
+    with pytest.raises(InvalidInput, match="neck"):
+        check_targets(JOINTS, {"neck": 0.0})
+    assert check_planned(JOINTS, [13, 28], 2.0) == [13, 28]
+    with pytest.raises(InvalidInput, match=r"joints\[1\].*99"):
+        check_planned(JOINTS, [13, 99], 2.0)
+    with pytest.raises(InvalidInput, match="duration"):
+        check_planned(JOINTS, [13], 0.0)
+
+
+# -- command line ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["evaluate", "x.mcap"], "not available yet"),
+        (["serve", "--replay", "x.mcap"], "--replay is not available yet"),
+        (["serve", "--record"], "--record is not available yet"),
+        (["serve", "--port", "99999"], "port"),
+        (["serve", "--policy", "freeze"], "policy"),
+    ],
+)
+def test_cli_refuses_clearly(argv, needle, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    assert needle in capsys.readouterr().err
+
+
+def test_cli_help_lists_the_options(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["serve", "--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    for opt in ("--host", "--port", "--viser-port", "--config", "--seed", "--headless", "--fast"):
+        assert opt in out
+    assert "--token" in out and "--policy" in out
