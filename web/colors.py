@@ -1,0 +1,100 @@
+"""Link colours from the detector state (vectorised over links)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+
+LinkState = Literal["normal", "condition", "collision", "planned", "fault"]
+
+# Index order of the state codes below; higher code wins where several apply.
+STATES: tuple[LinkState, ...] = ("normal", "condition", "planned", "collision", "fault")
+PALETTE: dict[LinkState, tuple[int, int, int]] = {
+    "normal": (175, 182, 194),
+    "condition": (245, 170, 40),
+    "planned": (60, 130, 235),
+    "collision": (220, 0, 0),
+    "fault": (200, 40, 220),
+}
+MALLET_COLOR = (120, 80, 40)
+
+
+class LinkColorer:
+    """Turns per-joint flags into a state code per link, holding collisions.
+
+    `joint_link` maps each joint (detector column order) to its link index
+    in `0..n_links-1`. A link that collided keeps the collision state for
+    `hold` seconds of the caller's clock after its last collided cycle.
+    """
+
+    def __init__(self, joint_link: np.ndarray, n_links: int, hold: float) -> None:
+        self._joint_link = np.asarray(joint_link, dtype=int)
+        self._n = n_links
+        self._hold = hold
+        self._last_hit = np.full(n_links, -np.inf)
+        self.sticky = False  # keep collision marks until `reset` (operator's choice)
+
+    def note(self, now: float, joints: np.ndarray) -> None:
+        """Mark links of the joints in `joints` ((n,) bool, or column indices)
+        as collided at time `now`."""
+        idx = np.asarray(joints)
+        if idx.dtype == bool:
+            idx = np.flatnonzero(idx)
+        if idx.size:
+            self._last_hit[self._joint_link[idx]] = now
+
+    def states(
+        self,
+        now: float,
+        conditions: np.ndarray,
+        collision: np.ndarray,
+        planned: np.ndarray,
+        fault: np.ndarray,
+    ) -> np.ndarray:
+        """(n_links,) int codes into `STATES` for per-joint (n, 3)/(n,) flags of
+        the newest cycle, plus collisions `note`d within the last `hold` s."""
+        jl = self._joint_link
+        code = np.zeros(self._n, dtype=int)
+        self.note(now, np.asarray(collision, bool) & ~np.asarray(planned, bool))
+        held = (now - self._last_hit) <= self._hold
+        if self.sticky:
+            held |= np.isfinite(self._last_hit)
+        # np.maximum.at: several joints may move the same link.
+        np.maximum.at(code, jl, np.where(np.asarray(conditions, bool).any(axis=1), 1, 0))
+        np.maximum.at(code, jl, np.where(np.asarray(planned, bool), 2, 0))
+        code[held] = np.maximum(code[held], 3)
+        np.maximum.at(code, jl, np.where(np.asarray(fault, bool), 4, 0))
+        return code
+
+    def reset(self) -> None:
+        self._last_hit[:] = -np.inf
+
+
+def color_of(code: int) -> tuple[int, int, int]:
+    return PALETTE[STATES[code]]
+
+
+class EventWatcher:
+    """Finds joints newly listed in collision events since the last call, so a
+    flag shorter than the gap between two sampled frames still marks its link."""
+
+    def __init__(self, joint_ids: list[int]) -> None:
+        self._col = {jid: i for i, jid in enumerate(joint_ids)}
+        self._seen: dict[object, set[int]] = {}
+
+    def new_joints(self, events) -> list[int]:
+        """Column indices of joints that joined an unplanned event since the last call."""
+        out: list[int] = []
+        for ev in list(events)[-20:]:  # newest last: older ones are closed
+            seen = self._seen.setdefault(ev.get("event_id"), set())
+            ids = {j.get("id") for j in ev.get("joints", ())} - seen
+            if not ids:
+                continue
+            seen |= ids
+            if not ev.get("planned"):
+                out += [self._col[i] for i in ids if i in self._col]
+        if len(self._seen) > 1000:  # forget the oldest (dicts keep insertion order)
+            for k in list(self._seen)[:500]:
+                del self._seen[k]
+        return out

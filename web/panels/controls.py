@@ -1,0 +1,165 @@
+"""Operator controls, per client: hit intensity, motions, joint sliders,
+planned contact, reaction policy, protective-stop clear."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import mujoco
+import numpy as np
+import viser
+
+from ..protocol import JointMeta, MonitorBackend
+from .common import Guard, from_user
+
+INTENSITIES = ("light", "medium", "hard")
+POLICIES = ("monitor", "hold", "stop")
+DEFAULT_MOTIONS = ("idle", "head_sweep", "wave")
+
+
+def parse_joints(text: str, joints: Sequence[JointMeta]) -> list[int]:
+    """Joint IDs from "13, 11, r_arm_wr_y" (IDs or names); ValueError names the bad item."""
+    by_name = {j.name: j.id for j in joints}
+    ids = {j.id for j in joints}
+    out: list[int] = []
+    for item in (s.strip() for s in text.replace(";", ",").split(",")):
+        if not item:
+            continue
+        if item in by_name:
+            out.append(by_name[item])
+        elif item.isdigit() and int(item) in ids:
+            out.append(int(item))
+        else:
+            raise ValueError(f"unknown joint {item!r} (give IDs or names)")
+    if not out:
+        raise ValueError("no joints given")
+    return out
+
+
+def joint_limits(model: Any, joints: Sequence[JointMeta]) -> np.ndarray:
+    """(n, 2) lower/upper in rad from the model (±π when the model has none)."""
+    out = np.tile([-np.pi, np.pi], (len(joints), 1))
+    for i, j in enumerate(joints):
+        jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j.name)
+        if jid >= 0 and model.jnt_limited[jid]:
+            out[i] = model.jnt_range[jid]
+    return out
+
+
+class ControlPanel:
+    """The operator's controls for one client; all disabled while read-only.
+
+    `status` is the (shared) container of the stop banner that receives the
+    clear button; `marks` has `sticky`, `set_sticky(bool)` and `clear()` for the
+    view's collision marks."""
+
+    def __init__(
+        self,
+        gui: viser.GuiApi,
+        guard: Guard,
+        backend: MonitorBackend,
+        motions: Sequence[str],
+        q_des: np.ndarray | None,
+        config: Mapping[str, Any],
+        status: Any,
+        marks: Any,
+        current_motion: str | None = None,
+    ) -> None:
+        self._guard, self._b = guard, backend
+        joints = list(backend.joints)
+        self._joints = joints
+        self.handles: list[Any] = []
+        add = self.handles.append
+
+        with status:  # next to the stop banner
+            self.clear = gui.add_button("Clear protective stop", color="red", visible=False)
+        self.clear.on_click(lambda ev: self._guard("Clear stop", self._b.clear_stop))
+        add(self.clear)
+
+        gui.add_markdown("**Mallet**: click a link in the 3D view to hit it there.")
+        self.intensity = gui.add_dropdown("hit intensity", INTENSITIES, initial_value="medium")
+        add(self.intensity)
+        self.sticky = gui.add_checkbox(
+            "keep collision marks",
+            bool(marks.sticky),
+            hint="collided links stay red until 'Clear marks' (for every viewer)",
+        )
+        self.sticky.on_update(
+            lambda ev: (
+                from_user(ev)
+                and self._guard("Keep marks", lambda: marks.set_sticky(ev.target.value), quiet=True)
+            )
+        )
+        self.clear_marks = gui.add_button("Clear marks")
+        self.clear_marks.on_click(lambda ev: self._guard("Clear marks", marks.clear, quiet=True))
+        self.handles += [self.sticky, self.clear_marks]
+
+        self.policy = gui.add_dropdown(
+            "reaction",
+            POLICIES,
+            initial_value=str(config.get("policy", "hold")),
+            hint="monitor: report only · hold: the hit chain holds · stop: all hold, latched",
+        )
+        self.policy.on_update(self._policy)
+        add(self.policy)
+
+        first = current_motion if current_motion in motions else motions[0]
+        self.motion = gui.add_dropdown("motion", tuple(motions), initial_value=first)
+        self.motion.on_update(
+            lambda ev: (
+                from_user(ev)
+                and self._guard(
+                    f"Motion {ev.target.value}", lambda: self._b.set_motion(ev.target.value)
+                )
+            )
+        )
+        add(self.motion)
+
+        with gui.add_folder("Planned contact", expand_by_default=False):
+            self.planned_joints = gui.add_text(
+                "joints", "1, 3, 5", hint="IDs or names, comma separated"
+            )
+            self.planned_dur = gui.add_number("duration (s)", 2.0, min=0.1, step=0.1)
+            self.planned_go = gui.add_button("Declare expected contact")
+            self.planned_go.on_click(self._planned)
+        self.handles += [self.planned_joints, self.planned_dur, self.planned_go]
+
+        limits = joint_limits(backend.model, joints)
+        q0 = np.zeros(len(joints)) if q_des is None else np.asarray(q_des, float)
+        self.sliders = []
+        with gui.add_folder("Joint targets (teleoperation)", expand_by_default=False):
+            for i, j in enumerate(joints):
+                lo, hi = (float(x) for x in limits[i])
+                s = gui.add_slider(f"{j.id} {j.name}", lo, hi, 0.01, float(np.clip(q0[i], lo, hi)))
+                s.on_update(lambda ev, _n=j.name: self._target(ev, _n))
+                self.sliders.append(s)
+        self.handles += self.sliders
+
+    def _policy(self, ev: viser.GuiEvent) -> None:
+        if from_user(ev):
+            v = ev.target.value
+            self._guard(f"Policy {v}", lambda: self._b.set_config({"policy": v}))
+
+    def _target(self, ev: viser.GuiEvent, name: str) -> None:
+        if from_user(ev):
+            v = float(ev.target.value)
+            self._guard(f"Target {name}", lambda: self._b.set_targets({name: v}), quiet=True)
+
+    def _planned(self, ev: viser.GuiEvent) -> None:
+        def go() -> None:
+            ids = parse_joints(self.planned_joints.value, self._joints)
+            self._b.declare_planned(ids, float(self.planned_dur.value))
+
+        self._guard("Planned contact", go)
+
+    def show_stop(self, latched: bool) -> None:
+        self.clear.visible = latched
+
+    def sync(self, config: Mapping[str, Any]) -> None:
+        if config.get("policy") in POLICIES:
+            self.policy.value = config["policy"]
+
+    def set_disabled(self, disabled: bool) -> None:
+        for h in self.handles:
+            h.disabled = disabled

@@ -1,0 +1,196 @@
+"""The robot in the viser scene, drawn from the MuJoCo model.
+
+One scene frame per body (named by link, world frame), its geoms as viser
+primitives beneath it. Poses come from `qpos` through this module's own
+`MjData` and `mj_kinematics`, never from the control loop's data.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+import trimesh
+import viser
+
+from .colors import MALLET_COLOR, PALETTE, STATES, color_of
+
+MALLET = "mallet"  # free mallet bodies are named mallet, mallet_1, ...
+_G = mujoco.mjtGeom
+
+
+@dataclass(frozen=True)
+class Pick:
+    """Where a click ray meets the robot: body name, point (3,) and unit
+    direction (3,), world frame, m."""
+
+    body: str
+    point: tuple[float, float, float] | None
+    direction: tuple[float, float, float]
+
+
+def _geom_handle(scene: viser.SceneApi, name: str, m: mujoco.MjModel, g: int):
+    """A viser primitive for geom `g`, posed in its body frame (None if not drawable)."""
+    kind, size = int(m.geom_type[g]), m.geom_size[g]
+    # No shadows: they multiply render passes, and software WebGL crawls with them.
+    pose = {
+        "position": tuple(m.geom_pos[g]),
+        "wxyz": tuple(m.geom_quat[g]),
+        "cast_shadow": False,
+        "receive_shadow": False,
+    }
+    color = PALETTE["normal"]
+    if kind == _G.mjGEOM_BOX:
+        return scene.add_box(name, color=color, dimensions=tuple(2 * size), **pose)
+    if kind == _G.mjGEOM_SPHERE:
+        return scene.add_icosphere(name, radius=float(size[0]), color=color, **pose)
+    if kind == _G.mjGEOM_CYLINDER:
+        return scene.add_cylinder(
+            name, radius=float(size[0]), height=float(2 * size[1]), color=color, **pose
+        )
+    if kind == _G.mjGEOM_CAPSULE:
+        mesh = trimesh.creation.capsule(height=float(2 * size[1]), radius=float(size[0]))
+    elif kind == _G.mjGEOM_ELLIPSOID:
+        mesh = trimesh.creation.icosphere(subdivisions=2)
+        mesh.apply_scale(size)
+    elif kind == _G.mjGEOM_MESH:
+        mid = int(m.geom_dataid[g])
+        v0, nv = int(m.mesh_vertadr[mid]), int(m.mesh_vertnum[mid])
+        f0, nf = int(m.mesh_faceadr[mid]), int(m.mesh_facenum[mid])
+        mesh = trimesh.Trimesh(m.mesh_vert[v0 : v0 + nv], m.mesh_face[f0 : f0 + nf])
+    else:  # planes, height fields: the floor is drawn as a grid instead
+        return None
+    return scene.add_mesh_simple(
+        name,
+        np.asarray(mesh.vertices, np.float32),
+        np.asarray(mesh.faces, np.uint32),
+        color=color,
+        flat_shading=kind != _G.mjGEOM_CAPSULE,
+        **pose,
+    )
+
+
+class RobotScene:
+    """Scene nodes of every non-world body; thread-safe pose, colour and pick.
+
+    Clicks on any robot geom call `on_click(event, body_name)`; the mallet is
+    drawn but not clickable.
+    """
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        model: mujoco.MjModel,
+        on_click: Callable[[viser.SceneNodePointerEvent, str], None],
+    ) -> None:
+        self._m = model
+        self._d = mujoco.MjData(model)
+        self._lock = threading.Lock()
+        names = [model.body(b).name for b in range(model.nbody)]
+        self.body_names = names
+        self._mallets = {b for b, n in enumerate(names) if n.startswith(MALLET)}
+        robot_geoms = [
+            g
+            for g in range(model.ngeom)
+            if model.geom_bodyid[g] != 0 and model.geom_bodyid[g] not in self._mallets
+        ]
+        # mj_ray sees only the groups robot geoms live in (not mallets, not the floor).
+        self._ray_groups = np.zeros(6, dtype=np.uint8)
+        for g in robot_geoms:
+            grp = int(model.geom_group[g])
+            if 0 <= grp < 6:
+                self._ray_groups[grp] = 1
+        self._frames: list[viser.FrameHandle | None] = [None] * model.nbody
+        self._geoms: list[list] = [[] for _ in range(model.nbody)]
+        self._codes = np.full(model.nbody, -1)
+        self._sent_pos = np.full((model.nbody, 3), np.inf)
+        self._sent_quat = np.full((model.nbody, 4), np.inf)
+        server.scene.configure_default_lights(enabled=True, cast_shadow=False)
+        server.scene.add_grid("/floor", width=4.0, height=4.0, cell_size=0.25)
+        for b in range(1, model.nbody):
+            self._frames[b] = server.scene.add_frame(f"/robot/{names[b]}", show_axes=False)
+        for g in range(model.ngeom):
+            b = int(model.geom_bodyid[g])
+            if b == 0 or model.geom_rgba[g][3] == 0:
+                continue
+            h = _geom_handle(server.scene, f"/robot/{names[b]}/g{g}", model, g)
+            if h is None:
+                continue
+            if b in self._mallets:
+                h.color = MALLET_COLOR
+            else:
+                h.on_click(lambda ev, _b=names[b]: on_click(ev, _b))
+            self._geoms[b].append(h)
+
+    def link_index(self, links: Sequence[str]) -> np.ndarray:
+        """(nbody,) index into `links` colouring each body (-1: none, e.g. mallet).
+
+        A body takes the colour of its nearest ancestor (or itself) in
+        `links`, so fixed children such as a backpack follow the chest."""
+        m, pos = self._m, {name: i for i, name in enumerate(links)}
+        out = np.full(m.nbody, -1)
+        for b in range(1, m.nbody):
+            a = b
+            while a > 0 and self.body_names[a] not in pos:
+                a = int(m.body_parentid[a])
+            if a > 0 and b not in self._mallets:
+                out[b] = pos[self.body_names[a]]
+        return out
+
+    def set_qpos(self, qpos: np.ndarray) -> None:
+        """Recompute body poses from `qpos` (model.nq,) and push them (world frame)."""
+        qpos = np.asarray(qpos, float)
+        if qpos.shape != (self._m.nq,):  # a source without model state (e.g. a bare replay)
+            return
+        with self._lock:
+            self._d.qpos[:] = qpos
+            mujoco.mj_kinematics(self._m, self._d)
+            xpos, xquat = self._d.xpos.copy(), self._d.xquat.copy()
+        # One vectorised comparison instead of viser's per-setter np.allclose:
+        # only bodies that moved are touched (fixed and parked ones never are).
+        moved = (np.abs(xpos - self._sent_pos).max(axis=1) > 1e-5) | (
+            np.abs(xquat - self._sent_quat).max(axis=1) > 1e-5
+        )
+        moved[0] = False
+        for b in np.flatnonzero(moved):
+            f = self._frames[b]
+            f.position = xpos[b]
+            f.wxyz = xquat[b]
+        self._sent_pos[moved] = xpos[moved]
+        self._sent_quat[moved] = xquat[moved]
+
+    def set_codes(self, codes: np.ndarray) -> None:
+        """Recolour bodies whose state code (into colors.STATES) changed."""
+        changed = np.flatnonzero(codes != self._codes)
+        for b in changed:
+            if b == 0 or b in self._mallets or codes[b] < 0:
+                continue
+            rgb = color_of(int(codes[b]))
+            for h in self._geoms[b]:
+                h.color = rgb
+        self._codes = codes.copy()
+
+    def state_of(self, body: str) -> str:
+        """Current colour state of a body ("normal", "collision", ...)."""
+        code = int(self._codes[self.body_names.index(body)])
+        return STATES[code] if code >= 0 else "normal"
+
+    def pick(self, origin: Sequence[float], direction: Sequence[float], fallback: str) -> Pick:
+        """Cast the click ray into the robot (mallets and floor excluded) at the
+        drawn pose; `fallback` is the clicked body if the ray misses (pose lag)."""
+        d = np.asarray(direction, float)
+        d = d / (np.linalg.norm(d) or 1.0)
+        geom = np.full(1, -1, dtype=np.int32)
+        with self._lock:
+            dist = mujoco.mj_ray(
+                self._m, self._d, np.asarray(origin, float), d, self._ray_groups, 0, -1, geom
+            )
+        dirn = (float(d[0]), float(d[1]), float(d[2]))
+        if dist < 0 or geom[0] < 0 or int(self._m.geom_bodyid[geom[0]]) in self._mallets:
+            return Pick(fallback, None, dirn)
+        p = np.asarray(origin, float) + dist * d
+        body = self.body_names[int(self._m.geom_bodyid[geom[0]])]
+        return Pick(body, (float(p[0]), float(p[1]), float(p[2])), dirn)

@@ -1,0 +1,338 @@
+"""`Viewer`: the viser 3D view of a monitoring session and its panels."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import viser
+
+from .auth import Access
+from .camera import CameraPose, default_camera
+from .colors import EventWatcher, LinkColorer
+from .config import ViewerConfig
+from .panels.common import Guard, notify
+from .panels.controls import DEFAULT_MOTIONS, ControlPanel
+from .panels.settings import SettingsPanel
+from .protocol import MonitorBackend, ViewFrame
+from .scene import RobotScene
+from .shared import SharedPanels
+
+log = logging.getLogger("web")
+
+
+@dataclass
+class _Client:
+    guard: Guard
+    controls: ControlPanel
+    settings: SettingsPanel
+    unlock: list  # token input widgets (empty without a token)
+
+
+class Viewer:
+    """Serves the robot, its detector state and the operator controls with viser.
+
+    `start()` creates the server (host/port of `cfg`; viser takes the next
+    free port if busy, see `port`), draws the scene, builds the panels and
+    starts the worker thread that pushes poses at `cfg.pose_hz` and panels
+    at `cfg.panel_hz`. Everything the viewer does to the session goes through
+    `backend` (see `web.protocol.MonitorBackend`).
+    """
+
+    def __init__(self, backend: MonitorBackend, cfg: ViewerConfig | None = None) -> None:
+        self.cfg = cfg or ViewerConfig()
+        self._b = backend
+        self._access = Access(self.cfg.token)
+        self._server: viser.ViserServer | None = None
+        self._clients: dict[int, _Client] = {}
+        self._clients_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.camera: CameraPose | None = None
+        self._last_cycle = -1
+
+    # -- lifecycle -------------------------------------------------------------
+    def start(self) -> None:
+        if self._server is not None:
+            raise RuntimeError("Viewer already started")
+        model = self._b.model
+        joints = list(self._b.joints)
+        server = viser.ViserServer(
+            host=self.cfg.host, port=self.cfg.port, label=self.cfg.label, verbose=False
+        )
+        self._server = server
+        _refuse_share(server)
+        server.gui.configure_theme(show_share_button=False, control_width="large", show_logo=False)
+        first = self._b.latest()
+        self.camera = cam = default_camera(model)  # from qpos0: deterministic
+        ic = server.initial_camera
+        ic.position, ic.look_at, ic.up, ic.fov = cam.position, cam.look_at, cam.up, cam.fov
+
+        self._scene = RobotScene(server, model, self._on_click)
+        links = list(dict.fromkeys(j.link for j in joints))
+        self._links = links
+        self._body_link = self._scene.link_index(links)  # (nbody,) into links, -1 none
+        joint_link = np.array([links.index(j.link) for j in joints])
+        self._colorer = LinkColorer(joint_link, len(links), self.cfg.collision_hold)
+        self._watcher = EventWatcher([j.id for j in joints])
+        if first is not None:  # events before the view started are history, not news
+            self._watcher.new_joints(first.events)
+        self._shared = SharedPanels(server.gui, joints, self.cfg)
+        server.on_client_connect(self._connect)
+        server.on_client_disconnect(self._disconnect)
+        self._thread = threading.Thread(target=self._run, name="jointguard-viewer", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        with self._clients_lock:
+            for c in self._clients.values():
+                c.settings.close()
+            self._clients.clear()
+        if self._server is not None:
+            self._server.stop()
+            self._server = None
+
+    @property
+    def port(self) -> int:
+        if self._server is None:
+            raise RuntimeError("Viewer not started")
+        return self._server.get_port()
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.cfg.host}:{self.port}"
+
+    @property
+    def server(self) -> viser.ViserServer:
+        if self._server is None:
+            raise RuntimeError("Viewer not started")
+        return self._server
+
+    # -- collision marks (the view's own state, shared by all viewers) ---------
+    def keep_marks(self, on: bool) -> None:
+        """Keep collided links marked until `clear_marks()` (True), or only for
+        `cfg.collision_hold` s (False, the default)."""
+        self._colorer.sticky = bool(on)
+        with self._clients_lock:
+            clients = list(self._clients.values())
+        for c in clients:
+            c.controls.sticky.value = bool(on)
+
+    def clear_marks(self) -> None:
+        """Forget every collision mark."""
+        self._colorer.reset()
+
+    def link_state(self, link: str) -> str:
+        """The colour state the view currently shows for `link` ("normal", "collision", ...)."""
+        return self._scene.state_of(link)
+
+    # -- clients ---------------------------------------------------------------
+    def _connect(self, client: viser.ClientHandle) -> None:
+        try:
+            self._build_client(client)
+        except Exception:
+            log.exception("building the panel of client %s failed", client.client_id)
+
+    def _build_client(self, client: viser.ClientHandle) -> None:
+        guard = Guard(client, self._access)
+        locked = not self._access.allowed(client.client_id)
+        f = self._b.latest()
+        config = dict(f.config) if f is not None else {}
+        current = None if f is None else f.motion
+        motions = tuple(
+            (f.motions if f is not None else ())
+            or getattr(self._b, "motions", ())
+            or DEFAULT_MOTIONS
+        )
+        unlock: list = []
+        if self._access.required:
+            with self._shared.access_folder:
+                md = client.gui.add_markdown("Read-only view: enter the operator token to act.")
+                tok = client.gui.add_text("operator token", "")
+                btn = client.gui.add_button("Unlock controls")
+            unlock = [md, tok, btn]
+            btn.on_click(lambda ev: self._unlock(client, tok.value))
+        with self._shared.control_tab:
+            controls = ControlPanel(
+                client.gui,
+                guard,
+                self._b,
+                motions,
+                None if f is None else f.q_des,
+                config,
+                self._shared.status,
+                _Marks(self),
+                current,
+            )
+        with self._shared.settings_tab:
+            settings = SettingsPanel(client.gui, guard, self._b, config, disabled=locked)
+        controls.set_disabled(locked)
+        controls.show_stop(bool(f is not None and f.stop_latched))
+        with self._clients_lock:
+            self._clients[client.client_id] = _Client(guard, controls, settings, unlock)
+
+    def _unlock(self, client: viser.ClientHandle, token: str) -> None:
+        if not self._access.try_unlock(client.client_id, token.strip()):
+            time.sleep(1.0)  # slows guessing; runs on viser's pool, not the event loop
+            notify(client, "Wrong token", "The operator token does not match.", error=True)
+            return
+        with self._clients_lock:
+            c = self._clients.get(client.client_id)
+        if c is None:
+            return
+        c.controls.set_disabled(False)
+        c.settings.set_disabled(False)
+        md, *inputs = c.unlock
+        md.content = "Operator controls unlocked for this browser tab."
+        for h in inputs:
+            h.visible = False
+        notify(client, "Unlocked", "You can now hit, teleoperate and change settings.")
+
+    def _disconnect(self, client: viser.ClientHandle) -> None:
+        self._access.forget(client.client_id)
+        with self._clients_lock:
+            c = self._clients.pop(client.client_id, None)
+        if c is not None:
+            c.settings.close()
+
+    def _on_click(self, event: viser.SceneNodePointerEvent, body: str) -> None:
+        with self._clients_lock:
+            c = self._clients.get(event.client_id)
+        if c is None:
+            return
+        try:
+            pick = self._scene.pick(event.ray_origin, event.ray_direction, fallback=body)
+            link = self._hit_link(pick.body)
+            intensity = str(c.controls.intensity.value)
+            log.debug(
+                "click by %s on %s: ray %s %s -> %s at %s",
+                event.client_id,
+                body,
+                event.ray_origin,
+                event.ray_direction,
+                pick.body,
+                pick.point,
+            )
+        except Exception:
+            log.exception("click handling failed")
+            return
+
+        def hit() -> None:
+            self._b.hit(link, intensity=intensity, point=pick.point, direction=pick.direction)
+
+        c.guard(f"Hit {link} ({intensity})", hit)
+
+    def _hit_link(self, body: str) -> str:
+        """The link name for a hit on `body`: itself if monitored (or unknown to
+        the joint table, e.g. the pelvis), else the monitored ancestor it is fixed to."""
+        if body in self._links:
+            return body
+        idx = int(self._body_link[self._scene.body_names.index(body)])
+        return self._links[idx] if idx >= 0 else body
+
+    # -- worker ----------------------------------------------------------------
+    def _run(self) -> None:
+        pose_dt = 1.0 / self.cfg.pose_hz
+        panel_dt, plot_dt = 1.0 / self.cfg.panel_hz, 1.0 / self.cfg.plot_hz
+        next_pose = next_panel = next_plot = 0.0
+        last_config: dict | None = None
+        last_stop = False
+        while not self._stop.is_set():
+            now = time.monotonic()
+            f = self._safe(self._b.latest)
+            if f is not None:
+                self._safe(self._sample, f, now)
+                if now >= next_pose:
+                    next_pose = now + pose_dt
+                    self._safe(self._draw, f, now)
+                if now >= next_panel:
+                    next_panel = now + panel_dt
+                    self._safe(self._shared.update, f)
+                    if f.stop_latched != last_stop:
+                        last_stop = f.stop_latched
+                        self._safe(self._show_stop, last_stop)
+                    if dict(f.config) != last_config:
+                        last_config = dict(f.config)
+                        self._safe(self._sync_clients, last_config)
+                if now >= next_plot:
+                    next_plot = now + plot_dt
+                    self._safe(self._shared.update_plots)
+            # Sample frames at about the control rate so the plots keep short spikes.
+            self._stop.wait(0.008)
+
+    def _sample(self, f: ViewFrame, now: float) -> None:
+        """Every frame the worker sees: plots' ring buffer and collision marks."""
+        if f.cycle == self._last_cycle:
+            return
+        self._last_cycle = f.cycle
+        self._shared.buffer.push(f)
+        self._colorer.note(now, np.asarray(f.collision, bool) & ~np.asarray(f.planned, bool))
+        self._colorer.note(now, np.asarray(self._watcher.new_joints(f.events), dtype=int))
+
+    def _draw(self, f: ViewFrame, now: float) -> None:
+        codes = self._colorer.states(now, f.conditions, f.collision, f.planned, f.fault)
+        body_codes = np.where(self._body_link >= 0, codes[np.maximum(self._body_link, 0)], -1)
+        with self.server.atomic():
+            self._scene.set_qpos(f.qpos)
+            self._scene.set_codes(body_codes)
+        self._shared.show_marks(self._links, codes)
+
+    def _show_stop(self, latched: bool) -> None:
+        with self._clients_lock:
+            clients = list(self._clients.values())
+        for c in clients:
+            c.controls.show_stop(latched)
+
+    def _sync_clients(self, config: dict) -> None:
+        with self._clients_lock:
+            clients = list(self._clients.values())
+        for c in clients:
+            c.settings.sync(config)
+            c.controls.sync(config)
+
+    @staticmethod
+    def _safe(fn, *args):
+        try:
+            return fn(*args)
+        except Exception:
+            log.exception("viewer worker step %s failed", getattr(fn, "__name__", fn))
+            return None
+
+
+class _Marks:
+    """What the control panel may do to the view's collision marks."""
+
+    def __init__(self, viewer: Viewer) -> None:
+        self._v = viewer
+
+    @property
+    def sticky(self) -> bool:
+        return self._v._colorer.sticky
+
+    def set_sticky(self, on: bool) -> None:
+        self._v.keep_marks(on)
+
+    def clear(self) -> None:
+        self._v.clear_marks()
+
+
+def _refuse_share(server: viser.ViserServer) -> None:
+    """No public share tunnel, whatever a client asks for."""
+
+    def refuse(*_a, **_k) -> None:
+        log.warning("refused a viser share-link request")
+        return None
+
+    server.request_share_url = refuse  # type: ignore[method-assign]
+    try:
+        from viser import _messages
+
+        server._websock_server.unregister_handler(_messages.ShareUrlRequest)
+    except Exception:  # private API moved: the instance override above still refuses
+        log.debug("could not unregister the share handler", exc_info=True)
