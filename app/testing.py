@@ -19,7 +19,22 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["ServerProcess"]
+__all__ = ["CHROMIUM", "CHROMIUM_FLAGS", "ServerProcess"]
+
+#: Debian's Chromium (Playwright's own browser download cannot work here).
+CHROMIUM = "/usr/bin/chromium"
+#: Headless with software WebGL (SwiftShader), and no calls to the closed network.
+CHROMIUM_FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--enable-unsafe-swiftshader",
+    "--use-angle=swiftshader",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
 
 _API_LINE = re.compile(r"jointguard API:\s+(http://\S+)")
 _VIEW_LINE = re.compile(r"jointguard 3D view:\s+(http://\S+)")

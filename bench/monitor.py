@@ -31,20 +31,9 @@ import httpx
 import numpy as np
 from websockets.asyncio.client import connect as ws_connect
 
-from app.testing import ServerProcess
+from app.testing import CHROMIUM, CHROMIUM_FLAGS, ServerProcess
 
 LINKS = ["r_arm_wr_p_link", "l_arm_wr_p_link", "head_p_link", "r_leg_kn_p_link"]
-CHROMIUM_FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--enable-unsafe-swiftshader",
-    "--use-angle=swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 
 
 class StreamClient:
@@ -86,7 +75,7 @@ def _open_browsers(url: str, n: int) -> tuple[Any, Any, list[Any]]:
 
     pw = sync_playwright().start()
     browser = pw.chromium.launch(
-        executable_path="/usr/bin/chromium",
+        executable_path=CHROMIUM,
         args=CHROMIUM_FLAGS,  # Playwright gives the browser a fresh profile directory itself
     )
     pages = []

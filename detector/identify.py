@@ -10,22 +10,6 @@ import numpy as np
 
 from .config import DetectorConfig
 
-FIELDS = (
-    "values",
-    "thresholds",
-    "conditions",
-    "collision",
-    "fault",
-    "outliers",
-    "ranges",
-    "excess_torque",
-    "displacement",
-    "velocity_change",
-    "filtered_torque",
-    "readings",
-    "joint_ready",
-)
-
 
 def fuse(conditions: np.ndarray, fusion: str) -> np.ndarray:
     """Final flag (FDMC) from the condition bits `(..., 3)`."""

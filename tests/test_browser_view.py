@@ -27,21 +27,10 @@ import playwright.sync_api as playwright_api
 import pytest
 from PIL import Image
 
-from app.testing import ServerProcess
+from app.testing import CHROMIUM, CHROMIUM_FLAGS, ServerProcess
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
-CHROMIUM = "/usr/bin/chromium"
-FLAGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--enable-unsafe-swiftshader",
-    "--use-angle=swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 VIEWPORT = {"width": 900, "height": 640}  # fewer pixels: SwiftShader renders on the CPU
 TOKEN = "browser-test-token"
 TARGET = "r_arm_sh_p2_link"  # right upper arm: large and unoccluded in the start view
@@ -95,7 +84,7 @@ def page(server):
             tempfile.mkdtemp(prefix="jg-chromium-"),
             executable_path=CHROMIUM,
             headless=True,
-            args=FLAGS,
+            args=CHROMIUM_FLAGS,
             viewport=VIEWPORT,
         )
         pg = ctx.new_page()

@@ -1,28 +1,16 @@
 """Properties of the detector over random signals and random settings."""
 
+from dataclasses import fields
+
 import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from reference_detector import as_arrays, reference
 from strategies import configs, signals
 
-from detector import Detector, DetectorConfig, detect
+from detector import Detector, DetectorConfig, Series, detect
 
-FIELDS = (
-    "values",
-    "thresholds",
-    "conditions",
-    "collision",
-    "fault",
-    "outliers",
-    "ranges",
-    "excess_torque",
-    "displacement",
-    "velocity_change",
-    "filtered_torque",
-    "readings",
-    "joint_ready",
-)
+FIELDS = [f.name for f in fields(Series) if f.name not in ("ready", "joint_ids")]
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
