@@ -109,6 +109,14 @@ def hampel_filter(
 
 
 @functools.cache
+def _gather(m: int, ws: int) -> np.ndarray:
+    """(m, ws) column indices of each sample's neighbourhood in a row padded by h each side.
+
+    A gather is cheaper than `sliding_window_view` for the small rows of one cycle."""
+    return np.arange(m)[:, None] + np.arange(ws)
+
+
+@functools.cache
 def _median_index(m: int, ws: int) -> tuple[np.ndarray, np.ndarray]:
     """Flat indices, into `(m, ws)` rows of sorted local windows, of the two middle
     values of each (truncated) local window of a full row of `m` samples."""
@@ -132,7 +140,7 @@ def _local_stats(x: np.ndarray, window: int, finite: bool = False) -> tuple[np.n
     n, m = x.shape
     padded = np.full((n, m + 2 * h), np.inf)
     padded[:, h : h + m] = x
-    local = sliding_window_view(padded, window, axis=1)
+    local = padded[:, _gather(m, window)]
     lo, hi = _median_index(m, window)
     s = np.sort(local, axis=-1).reshape(n, m * window)
     med = 0.5 * (s[:, lo] + s[:, hi])
@@ -145,8 +153,7 @@ def _replace(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Outlier mask and filtered samples from the local statistics."""
     dev = x - med
-    with np.errstate(invalid="ignore"):
-        outliers = np.abs(dev) > n_sigmas * mad
+    outliers = np.abs(dev) > n_sigmas * mad  # NaN (missing) compares False
     if not outliers.any():
         return x, outliers
     if fill == "linear":

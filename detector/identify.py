@@ -38,6 +38,10 @@ def identify(
     """
     pos, vel, tau, des = cur
     ppos, pvel, ptau, _ = prev
+    if np.isfinite(cur).all() and np.isfinite(prev).all() and stats_ready.all():
+        out = _identify_finite(cur, prev, raw, filtered_median, cfg)
+        if out is not None:
+            return out
     fault = ~np.isfinite(cur).all(axis=0)
     with np.errstate(invalid="ignore", over="ignore"):
         values = np.stack(
@@ -60,3 +64,39 @@ def identify(
             "readings": _finite_or_zero(np.stack([tau, pos, vel], axis=-1)),
         }
     return out
+
+
+def _identify_finite(
+    cur: np.ndarray,
+    prev: np.ndarray,
+    raw: np.ndarray,
+    filtered_median: np.ndarray,
+    cfg: DetectorConfig,
+) -> dict[str, np.ndarray] | None:
+    """`identify` when every input is finite (the usual cycle): the same results
+    from fewer numpy calls; None if a value overflows (the general path handles it)."""
+    pos, vel, tau, des = cur
+    ppos, pvel, ptau, _ = prev
+    values = np.empty((*pos.shape, 3))
+    np.subtract(pos, ppos, out=values[..., 0])
+    np.subtract(pos, des, out=values[..., 1])
+    np.subtract(tau, ptau, out=values[..., 2])
+    np.abs(values, out=values)
+    values[..., 2] /= cfg.dt
+    if not np.isfinite(values[..., 2]).all():
+        return None
+    thresholds = np.maximum(raw * np.asarray(cfg.scale), np.asarray(cfg.floor))
+    conditions = values > thresholds
+    readings = np.empty((*pos.shape, 3))
+    readings[..., 0], readings[..., 1], readings[..., 2] = tau, pos, vel
+    return {
+        "values": values,
+        "thresholds": thresholds,
+        "conditions": conditions,
+        "collision": fuse(conditions, cfg.fusion),
+        "fault": np.zeros(pos.shape, dtype=bool),
+        "excess_torque": tau - filtered_median,
+        "displacement": pos - des,
+        "velocity_change": vel - pvel,
+        "readings": readings,
+    }

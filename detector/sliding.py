@@ -32,7 +32,7 @@ class SlidingHampel:
         # Local windows needed: positions 0..h-1 (left end), then m-1-h..m-1
         # (the newly completed centred one and the right end), taken from
         # [inf*h, W[:2h], W[m-1-2h:], inf*h] at these start offsets.
-        self._starts = np.r_[0:h, 3 * h : 4 * h + 1]
+        self._gather = np.r_[0:h, 3 * h : 4 * h + 1][:, None] + np.arange(hampel_window)
         counts = np.r_[h + 1 : 2 * h + 1, 2 * h + 1 : h : -1]
         base = np.arange(2 * h + 1) * hampel_window
         self._lo = base + (counts - 1) // 2
@@ -61,9 +61,9 @@ class SlidingHampel:
 
     def compute(self, tau: np.ndarray, newest: int, k: int) -> tuple[np.ndarray, np.ndarray]:
         """Local median and MAD `(n, m)` of the window `tau` `(n, m)` of cycle `k`."""
-        m, h, ws, cap = self._m, self._h, self._ws, self._cap
+        m, h, cap = self._m, self._h, self._cap
         both = np.concatenate([self._pad, tau[:, : 2 * h], tau[:, m - 1 - 2 * h :], self._pad], 1)
-        local = sliding_window_view(both, ws, axis=1)[:, self._starts]
+        local = both[:, self._gather]
         s = np.sort(local, axis=-1).reshape(self._n, -1)
         med_e = 0.5 * (s[:, self._lo] + s[:, self._hi])
         s = np.sort(np.abs(local - med_e[..., None]), axis=-1).reshape(self._n, -1)

@@ -100,18 +100,32 @@ def finish(
     if ready_rows is None:
         ready_rows = np.ones(pos.shape[0], dtype=bool)
     filtered, outl = _replace(tau, med, mad, cfg.n_sigmas, cfg.fill)
+    if all_valid:  # no NaN to step around: fewer, larger numpy calls
+        raw = np.empty((pos.shape[0], 3))
+        raw[:, 0] = np.abs(pos[:, 1:] - pos[:, :-1]).max(axis=1)
+        raw[:, 1] = np.abs(pos - des).max(axis=1)
+        raw[:, 2] = np.abs(filtered[:, 1:] - filtered[:, :-1]).max(axis=1) / cfg.dt
+        ranges = np.empty((pos.shape[0], 3))
+        for j, x in enumerate((pos, vel, filtered)):  # three signals, not joints
+            ranges[:, j] = x.max(axis=1) - x.min(axis=1)
+        return WindowStats(
+            raw,
+            outl.sum(axis=1),
+            ranges,
+            _median_rows(filtered),
+            filtered[:, -1],
+            ready_rows,
+            med,
+            mad,
+        )
     raw = np.empty((pos.shape[0], 3))
     raw[:, 0] = _max_abs_diff(pos)
     raw[:, 1] = _max_abs_diff_pair(pos, des)
     raw[:, 2] = _max_abs_diff(filtered) / cfg.dt
     ranges = np.stack([_span(pos), _span(vel), _span(filtered)], axis=1)
-    if all_valid:
-        fmed = _median_rows(filtered)
-        last = filtered[:, -1]
-    else:
-        fmed = _sorted_median(filtered)
-        count = (~np.isnan(filtered)).sum(axis=1)
-        last = np.take_along_axis(filtered, np.maximum(count - 1, 0)[:, None], axis=1)[:, 0]
+    fmed = _sorted_median(filtered)
+    count = (~np.isnan(filtered)).sum(axis=1)
+    last = np.take_along_axis(filtered, np.maximum(count - 1, 0)[:, None], axis=1)[:, 0]
     return WindowStats(raw, outl.sum(axis=1), ranges, fmed, last, ready_rows, med, mad)
 
 
