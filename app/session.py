@@ -12,6 +12,7 @@ session implements `web.protocol.MonitorBackend`.
 from __future__ import annotations
 
 import logging
+import os
 import queue
 import threading
 import time
@@ -375,6 +376,8 @@ class Session:
     def _run(self) -> None:
         dt = self._source.dt
         fast = self.settings.fast
+        if not fast:
+            _raise_priority()
         deadline = time.monotonic()
         while not self._stop.is_set():
             start = time.monotonic()
@@ -452,3 +455,13 @@ class Session:
             except Exception:
                 log.exception("sink %r failed", sink)
         return True
+
+
+def _raise_priority() -> None:
+    """Give the real-time loop thread a better nice value than the process's other
+    threads and than browsers on the same machine, where the OS allows it (root or
+    CAP_SYS_NICE); otherwise it runs as it is. Not in --fast mode, which never sleeps."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), -10)
+    except (OSError, AttributeError):
+        pass
