@@ -369,7 +369,8 @@ def test_a_stalled_client_neither_blocks_the_loop_nor_others(server, api):
         # cycles: the loop runs on, and so does everyone else.
         h1 = wait_for(lambda: (h := health())["stream_dropped"] > h0["stream_dropped"] and h)
         assert h1["stream_clients"] >= 1
-        h2 = wait_for(lambda: (h := health())["cycles"] > h1["cycles"] + 200 and h)
-        assert h2["stream_dropped"] > h1["stream_dropped"]  # still stalled, still dropping
+        # Still stalled, still dropping (the kernel may first grow the socket's buffers).
+        h2 = wait_for(lambda: (h := health())["stream_dropped"] > h1["stream_dropped"] and h)
+        assert h2["stream_clients"] >= 1
         with ws_connect_sync(_ws_url(server), open_timeout=10) as live:
             assert json.loads(live.recv(timeout=10))["cycle"] >= h2["cycles"] - 1
