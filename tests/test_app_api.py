@@ -7,12 +7,11 @@ from __future__ import annotations
 
 import asyncio
 import json
-import time
-from collections.abc import Callable
 from typing import Any
 
 import httpx
 import pytest
+from polling import wait_for
 from websockets.asyncio.client import connect as ws_connect
 from websockets.sync.client import connect as ws_connect_sync
 
@@ -54,17 +53,6 @@ def api(server):
 @pytest.fixture(scope="module")
 def robot(api):
     return api.get("/api/robot").json()
-
-
-def wait_for(fn: Callable[[], Any], timeout: float = 30.0, every: float = 0.05) -> Any:
-    """Poll `fn` until it returns something truthy; fail after `timeout` s of wall time."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = fn()
-        if value:
-            return value
-        time.sleep(every)
-    raise AssertionError(f"condition not met within {timeout} s")
 
 
 def session_t(api: httpx.Client) -> float:

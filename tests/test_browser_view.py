@@ -17,8 +17,6 @@ import os
 import socket
 import tempfile
 import time
-from collections.abc import Callable
-from typing import Any
 
 import httpx
 import mujoco
@@ -26,17 +24,19 @@ import numpy as np
 import playwright.sync_api as playwright_api
 import pytest
 from PIL import Image
+from polling import wait_for
 
 from app.testing import CHROMIUM, CHROMIUM_FLAGS, ServerProcess
+from sim.robot import detector_calibration
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 VIEWPORT = {"width": 900, "height": 640}  # fewer pixels: SwiftShader renders on the CPU
 TOKEN = "browser-test-token"
 TARGET = "r_arm_sh_p2_link"  # right upper arm: large and unoccluded in the start view
-# Calibrated floors that keep the paper preset quiet in idle (it has false alarms), so
-# that the red seen after the click belongs to the hit.
-QUIET = {"floor": [0.0005, 0.01, 30.0], "policy": "monitor"}
+# The simulator's calibration (the monitor's default) keeps the idle robot free of
+# flags, so the red seen after the click belongs to the hit; no holds to wait out.
+QUIET = {"floor": list(detector_calibration()["floor"]), "policy": "monitor"}
 
 
 def _free_port() -> int:
@@ -50,19 +50,11 @@ def _free_port() -> int:
     raise RuntimeError("no free port in 18100-18199")
 
 
-def wait_for(fn: Callable[[], Any], timeout: float, every: float = 0.2, what: str = "") -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = fn()
-        if value:
-            return value
-        time.sleep(every)
-    raise AssertionError(f"{what or 'condition'} not met within {timeout} s")
-
-
 @pytest.fixture(scope="module")
 def server():
     if not os.path.exists(CHROMIUM):
+        if os.environ.get("CI"):  # CI installs it: a missing browser is a failure there
+            pytest.fail(f"{CHROMIUM} missing: `make test` installs Debian's chromium")
         pytest.skip("Debian chromium not installed (make chromium)")
     args = ("--fast", "--viser-port", str(_free_port()), "--token", TOKEN)
     with ServerProcess(*args) as srv:
