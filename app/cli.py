@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
 import threading
@@ -17,7 +18,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from app.settings import POLICIES, TOKEN_ENV, AppSettings, load_settings
+from app.calibrate import add_calibrate_arguments
+from app.evaluate import add_evaluate_arguments
+from app.recover import add_recover_arguments, run_recover
+from app.replay import add_replay_arguments
+from app.settings import POLICIES, TOKEN_ENV, TOKEN_FILE_ENV, AppSettings, load_settings
 
 __all__ = ["main"]
 
@@ -29,6 +34,7 @@ def _parser() -> argparse.ArgumentParser:
         prog="jointguard",
         description="Collision monitor for a position-controlled humanoid from its joint signals.",
     )
+    p.add_argument("--version", action="version", version=f"jointguard {_version()}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     s = sub.add_parser(
@@ -48,19 +54,59 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--token",
         default=None,
-        help=f"require this token for every mutating request (or set {TOKEN_ENV})",
+        help=f"require this token for every mutating request (or set {TOKEN_ENV}; visible "
+        "in ps: prefer --token-file)",
+    )
+    s.add_argument(
+        "--token-file",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help=f"read the token from FILE (or set {TOKEN_FILE_ENV})",
+    )
+    s.add_argument(
+        "--allow-host",
+        action="append",
+        default=None,
+        metavar="NAME",
+        help="accept requests for this Host name besides loopback (repeatable)",
     )
     s.add_argument("--policy", choices=POLICIES, default=None, help="reaction (default hold)")
-    s.add_argument("--replay", type=Path, default=None, metavar="FILE.mcap", help="not yet")
-    s.add_argument("--speed", type=float, default=None, help="replay speed (with --replay)")
-    s.add_argument("--loop", action="store_true", help="loop the replay (with --replay)")
-    s.add_argument("--record", nargs="?", const="recordings", default=None, metavar="DIR")
+    add_replay_arguments(s)
+    s.add_argument(
+        "--record",
+        nargs="?",
+        const="sessions",
+        default=None,
+        metavar="DIR",
+        help="record the session to MCAP from the start, one file per recording in DIR "
+        "(default sessions/); recordings can also be started and stopped from the API and view",
+    )
     s.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"])
 
-    e = sub.add_parser("evaluate", help="re-run the detector over a recording (not yet)")
-    e.add_argument("file", type=Path, metavar="FILE.mcap")
-    e.add_argument("--config", type=Path, default=None, metavar="FILE")
-    e.add_argument("--json", type=Path, default=None, metavar="OUT")
+    e = sub.add_parser(
+        "evaluate",
+        help="re-run the detector over recordings or robot bags offline",
+        description="Re-run the detector over recordings (ours or robot bags) as fast as "
+        "possible; report events and, where the file holds hits, recall, latency, false alarms.",
+    )
+    add_evaluate_arguments(e)
+
+    c = sub.add_parser(
+        "calibrate",
+        help="fit the momentum residual's thresholds on contact-free simulated runs",
+        description="Run contact-free motions and teleoperation on the simulator, fit "
+        "per-joint residual thresholds and write a settings TOML for serve/evaluate --config.",
+    )
+    add_calibrate_arguments(c)
+
+    r = sub.add_parser(
+        "recover",
+        help="rewrite an unfinished recording (a killed writer) as a finished, indexed file",
+        description="Copy everything readable of an unfinished MCAP recording into a finished "
+        "file with summary and index.",
+    )
+    add_recover_arguments(r)
     return p
 
 
@@ -68,15 +114,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
     if args.command == "evaluate":
-        parser.exit(
-            2,
-            "jointguard evaluate: not available yet (offline evaluation comes with the MCAP "
-            "recordings issue)\n",
-        )
-    if args.replay is not None:
-        parser.exit(2, "jointguard serve: --replay is not available yet (needs recordings)\n")
-    if args.record is not None:
-        parser.exit(2, "jointguard serve: --record is not available yet (needs recordings)\n")
+        from app.evaluate import run_evaluate
+
+        return run_evaluate(args)
+    if args.command == "calibrate":
+        from app.calibrate import run_calibrate
+
+        return run_calibrate(args)
+    if args.command == "recover":
+        return run_recover(args)
     try:
         settings = load_settings(
             args.config,
@@ -87,23 +133,42 @@ def main(argv: Sequence[str] | None = None) -> int:
             headless=args.headless,
             fast=args.fast,
             token=args.token,
+            token_file=args.token_file,
             policy=args.policy,
+            allow_hosts=tuple(args.allow_host) if args.allow_host else None,
+            record=True if args.record is not None else None,
+            record_dir=Path(args.record) if args.record is not None else None,
         )
     except ValueError as e:
         parser.exit(2, f"jointguard serve: {e}\n")
     logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
-    return serve(settings, log_level=args.log_level)
+    source = None
+    if args.replay is not None:
+        from app.replay import open_replay
+
+        try:
+            source = open_replay(args)
+        except ValueError as e:  # RecordingError included: names the file and the problem
+            parser.exit(2, f"jointguard serve: --replay {e}\n")
+        if source.model is None and not settings.headless:
+            print(
+                "jointguard: no 3D model for this robot (give --model FILE.xml): API only",
+                file=sys.stderr,
+            )
+            settings = settings.replace(headless=True)
+    return serve(settings, log_level=args.log_level, source=source)
 
 
-def serve(settings: AppSettings, log_level: str = "info") -> int:
-    """Run the monitor until a signal; returns the process exit code."""
+def serve(settings: AppSettings, log_level: str = "info", source: Any = None) -> int:
+    """Run the monitor until a signal (fed by `source`, default the simulator); returns the
+    process exit code."""
     import uvicorn
 
     from app.api import create_app
     from app.session import Session
 
     try:
-        session = Session(settings)
+        session = Session(settings, source=source)
     except ValueError as e:  # bad detector/event settings from the config file
         print(f"jointguard serve: {e}", file=sys.stderr)
         return 2
@@ -117,11 +182,20 @@ def serve(settings: AppSettings, log_level: str = "info") -> int:
         # its first cycle, so starting it afterwards keeps start-up out of the loop's health.
         viewer = _start_viewer(session, settings)
         session.start()
+        if settings.record:
+            _start_recording(session)
         app = create_app(session, settings)
         config = uvicorn.Config(
-            app, host=settings.host, port=settings.port, log_level=log_level, lifespan="off"
+            app,
+            host=settings.host,
+            port=settings.port,
+            log_level=log_level,
+            lifespan="off",
+            # Stalled clients (a stream reader that stopped reading) must not hold the
+            # shutdown: after this many seconds their tasks are cancelled.
+            timeout_graceful_shutdown=SHUTDOWN_GRACE,
         )
-        server = uvicorn.Server(config)
+        server = _make_server_class()(config, session)
         threading.Thread(
             target=_announce, args=(server, settings, viewer), daemon=True, name="announce"
         ).start()
@@ -141,6 +215,50 @@ def serve(settings: AppSettings, log_level: str = "info") -> int:
         print("jointguard: stopped", flush=True)
 
 
+def _start_recording(session: Any) -> None:
+    try:
+        status = session.start_recording(sender="cli")
+    except (ValueError, RuntimeError) as e:  # the monitor runs on without the recording
+        print(f"jointguard: --record failed: {e}", file=sys.stderr, flush=True)
+        return
+    print(f"jointguard recording: {Path(status['dir']) / status['file']}", flush=True)
+
+
+SHUTDOWN_GRACE = 1  # s given to open connections at shutdown before they are cancelled
+
+
+def _make_server_class() -> type:
+    import uvicorn
+
+    class Server(uvicorn.Server):
+        """uvicorn's server with the monitor's signal semantics: the first SIGINT/SIGTERM
+        shuts down gracefully (stream clients are told at once), a second one exits now."""
+
+        def __init__(self, config: Any, session: Any) -> None:
+            super().__init__(config)
+            self._session = session
+
+        def handle_exit(self, sig: int, frame: Any) -> None:
+            if self.should_exit:
+                sys.stderr.write("jointguard: second signal, exiting now\n")
+                sys.stderr.flush()
+                os._exit(128 + sig)
+            super().handle_exit(sig, frame)
+            # The stream handlers are waiting for cycles: closing the hub ends them now.
+            self._session.stream.close()
+
+    return Server
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("jointguard")
+    except PackageNotFoundError:
+        return "0 (not installed)"
+
+
 def _start_viewer(session: Any, settings: AppSettings) -> Any:
     if settings.headless:
         return None
@@ -151,7 +269,12 @@ def _start_viewer(session: Any, settings: AppSettings) -> Any:
         return None
     viewer = Viewer(
         session,
-        ViewerConfig(host=settings.host, port=settings.viser_port, token=settings.token),
+        ViewerConfig(
+            host=settings.host,
+            port=settings.viser_port,
+            token=settings.token,
+            allow_hosts=settings.allow_hosts,
+        ),
     )
     viewer.start()
     return viewer

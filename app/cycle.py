@@ -84,6 +84,9 @@ def state_dict(c: Cycle) -> dict[str, Any]:
         "planned": c.planned.tolist(),
         "held": c.held.tolist(),
     }
+    recorded = getattr(s, "recorded_collision", None)  # a replay of flags recorded earlier
+    if recorded is not None:
+        cols["recorded_collision"] = np.asarray(recorded, dtype=bool).tolist()
     keys = list(cols)
     rows = zip(*cols.values())
     joints = [
@@ -102,4 +105,5 @@ def state_dict(c: Cycle) -> dict[str, Any]:
         "collided": [j.id for j, f in zip(c.joints, collision) if f],
         "held": [j.name for j, h in zip(c.joints, cols["held"]) if h],
         "joints": joints,
+        **({"t_recording": s.t_recording} if hasattr(s, "t_recording") else {}),
     }

@@ -7,7 +7,12 @@ Policies:
   right leg, left leg, head, torso) holds its position until `hold_time` s
   after the chain's last unplanned flag.
 - `stop`: every joint holds and the stop latches until an operator clears it,
-  like an industrial protective stop.
+  like an industrial protective stop. While latched, the session refuses motions
+  and joint targets; clearing it releases the holds into the pose they held (the
+  session makes that pose the robot's goal), never back into the old motion.
+
+`Reaction.status()` says what holds and why: the stop's time and the joints
+whose flags latched it, and per held chain since when and which joints flagged.
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ import numpy as np
 
 from app.settings import POLICIES
 
-__all__ = ["CHAINS", "Reaction", "ReactionChange", "chain_of"]
+__all__ = ["CHAINS", "Reaction", "ReactionChange", "StopCause", "chain_of"]
 
 CHAINS: tuple[str, ...] = ("right_arm", "left_arm", "right_leg", "left_leg", "head", "torso")
 _PREFIXES = {
@@ -51,6 +56,15 @@ class ReactionChange:
 _NO_CHANGE = ReactionChange()
 
 
+@dataclass(frozen=True)
+class StopCause:
+    """Why a protective stop latched: session time `t` (s) of the first unplanned flag
+    and the names of the joints flagged in that cycle."""
+
+    t: float
+    joints: tuple[str, ...]
+
+
 class Reaction:
     """Turns each cycle's unplanned collision flags `(n,)` into hold/resume decisions."""
 
@@ -63,8 +77,12 @@ class Reaction:
         self._last_flag = np.full(len(self._chains), -np.inf)
         self._held_chains = np.zeros(len(self._chains), dtype=bool)
         self._held = np.zeros(len(joint_names), dtype=bool)
+        self._chain_since = np.full(len(self._chains), np.nan)  # s, when each hold began
+        self._chain_joints: list[tuple[str, ...]] = [()] * len(self._chains)  # who flagged
         self.hold_time = float(hold_time)
         self.latched = False
+        self.stop_cause: StopCause | None = None  # the latched stop's cause (None when clear)
+        self.last_cleared: float | None = None  # session time (s) of the last stop clear
         self.policy = "hold"
         self.set_policy(policy)
 
@@ -83,17 +101,40 @@ class Reaction:
             raise ValueError(f"policy: {policy!r} is not one of {', '.join(POLICIES)}")
         self.policy = policy
 
-    def clear_stop(self) -> None:
-        """Unlatch a protective stop; the held joints are released at the next update."""
+    def clear_stop(self, t: float | None = None) -> None:
+        """Unlatch a protective stop at session time `t`; the held joints are released
+        at the next update (the caller decides what they then track)."""
+        if self.latched:
+            self.last_cleared = t
         self.latched = False
+        self.stop_cause = None
+
+    def status(self) -> dict[str, object]:
+        """JSON-able: `latched`, `stop` ({t, joints} or None), `held` (joint names),
+        `chains` (held chain → {since, joints flagged}), `last_cleared` (s or None)."""
+        cause = self.stop_cause
+        chains = {
+            c: {"since": float(self._chain_since[i]), "flagged": list(self._chain_joints[i])}
+            for i, c in enumerate(self._chains)
+            if self._held_chains[i]
+        }
+        return {
+            "policy": self.policy,
+            "latched": self.latched,
+            "stop": None if cause is None else {"t": cause.t, "joints": list(cause.joints)},
+            "held": [str(n) for n in self._names[self._held]],
+            "chains": chains,
+            "last_cleared": self.last_cleared,
+        }
 
     def update(self, t: float, flags: np.ndarray) -> ReactionChange:
         """One cycle: `flags` `(n,)` bool, the unplanned final collision flags at time `t` (s)."""
         if flags.any():
             hit = (self._membership & flags).any(axis=1)
             self._last_flag[hit] = t
-            if self.policy == "stop":
+            if self.policy == "stop" and not self.latched:
                 self.latched = True
+                self.stop_cause = StopCause(float(t), tuple(str(n) for n in self._names[flags]))
         if self.latched:
             want = np.ones_like(self._held_chains)
         elif self.policy == "hold":
@@ -102,8 +143,14 @@ class Reaction:
             want = np.zeros_like(self._held_chains)
         if np.array_equal(want, self._held_chains):
             return _NO_CHANGE
-        start = self._membership[want & ~self._held_chains].any(axis=0)
+        new = want & ~self._held_chains
+        start = self._membership[new].any(axis=0)
         stop = self._membership[self._held_chains & ~want].any(axis=0)
+        self._chain_since[new] = t
+        self._chain_since[~want] = np.nan
+        for i in np.flatnonzero(new):  # a few chains at most, only when a hold starts
+            on = self._membership[i] & flags
+            self._chain_joints[i] = tuple(str(n) for n in self._names[on])
         self._held_chains = want
         self._held = self._membership[want].any(axis=0)
         return ReactionChange(hold=tuple(self._names[start]), resume=tuple(self._names[stop]))

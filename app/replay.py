@@ -1,31 +1,169 @@
-"""`ArraySource`: a replay of recorded joint signals held in memory.
+"""Replay in the monitor: transport commands checked for the session, and `ArraySource`.
 
-The MCAP replay of the recordings issue reads a file into these arrays (or
-streams them the same way); the loop sees a `Source` of kind "replay" with no
-`Controls`, so hits and teleoperation are refused (HTTP 409).
+The replay source itself is `recordings.replay.ReplaySource` (a `Recording` played
+back); this module is the session's side of it: `replay_command` validates a
+transport command on the caller's thread and gives the function the loop applies
+(the session queues it as a "replay" command, so it lands in the operator log).
+`ArraySource` replays joint arrays held in memory (tests, scripts).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import argparse
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from app.sources import JointSpec, SourceCycle, SourceKind
+from app.errors import InvalidInput, NotAvailable
+from app.sources import JointSpec
+from recordings.recording import RecordedJoint, Recording
+from recordings.replay import (
+    MAX_SPEED,
+    MIN_SPEED,
+    TRANSPORT_ACTIONS,
+    ReplaySource,
+    check_speed,
+)
 
-__all__ = ["ArraySource"]
+__all__ = [
+    "ArraySource",
+    "add_bag_arguments",
+    "add_replay_arguments",
+    "open_replay",
+    "replay_command",
+    "replay_source",
+]
 
 
-class ArraySource:
-    """Replays `(T, n)` arrays of position (rad), velocity (rad/s), torque (N·m) and desired
-    position (rad) at times `t` `(T,)` (s), once or in a loop.
+def add_bag_arguments(p: argparse.ArgumentParser) -> None:
+    """Topic options for robot bags (serve --replay, evaluate)."""
+    p.add_argument(
+        "--state-topic", default=None, metavar="TOPIC", help="measured JointState topic of a bag"
+    )
+    p.add_argument(
+        "--desired-topic",
+        default=None,
+        metavar="TOPIC",
+        help="desired positions of a bag: JointState or JointTrajectoryControllerState",
+    )
 
-    `qpos` `(T, model.nq)` is optional (for drawing). Looping shifts the clock so
-    that session time keeps increasing.
+
+def add_replay_arguments(p: argparse.ArgumentParser) -> None:
+    """`serve --replay FILE [--speed X] [--loop] [--paused] [--model FILE.xml]` and topics."""
+    p.add_argument(
+        "--replay",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="replay a recording (ours .mcap) or a robot bag (.bag, .db3, .mcap, bag directory)",
+    )
+    p.add_argument(
+        "--speed",
+        default=None,
+        metavar="X",
+        help=f"replay speed, {MIN_SPEED}..{MAX_SPEED:g} x real time, or 'max' (default 1)",
+    )
+    p.add_argument("--loop", action="store_true", help="loop the replay")
+    p.add_argument("--paused", action="store_true", help="start the replay paused")
+    p.add_argument(
+        "--model", type=Path, default=None, metavar="FILE.xml", help="MuJoCo model to draw it"
+    )
+    add_bag_arguments(p)
+
+
+def open_replay(args: argparse.Namespace) -> ReplaySource:
+    """The replay source `serve --replay` asks for; ValueError naming the problem."""
+    from recordings.bags import BagConfig
+    from recordings.loader import load_model, read_any
+
+    speed = 1.0 if args.speed is None else args.speed
+    speed = check_speed(math.inf if speed == "max" else speed)
+    rec = read_any(args.replay, BagConfig(args.state_topic, args.desired_topic))
+    model = load_model(rec, args.model)
+    links: tuple[str, ...] = ()
+    if model is not None:
+        import mujoco
+
+        names = (mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(model.nbody))
+        links = tuple(n for n in names if n and n != "world")
+    return ReplaySource(
+        rec, speed=speed, loop=args.loop, playing=not args.paused, model=model, links=links
+    )
+
+
+def replay_source(source: Any) -> ReplaySource:
+    """`source` as a replay, or `NotAvailable` (HTTP 409) naming what it is."""
+    if not isinstance(source, ReplaySource):
+        kind = getattr(source, "kind", type(source).__name__)
+        raise NotAvailable(f"replay controls need a replay; this session's source is {kind!r}")
+    return source
+
+
+def replay_command(
+    source: Any,
+    action: str,
+    *,
+    t: float | None = None,
+    speed: float | str | None = None,
+    loop: bool | None = None,
+) -> tuple[dict[str, Any], Callable[[], None]]:
+    """Check a transport command; `(args, apply)` where `apply()` runs it on the loop thread.
+
+    `speed` is a number (`MIN_SPEED`..`MAX_SPEED`) or "max"; `t` s of the recording's clock
+    (`seek` only). Raises `NotAvailable` (not a replay) or `InvalidInput` naming the field.
     """
+    src = replay_source(source)
+    if action not in TRANSPORT_ACTIONS:
+        raise InvalidInput(
+            "action", f"must be one of {', '.join(TRANSPORT_ACTIONS)}, got {action!r:.40}"
+        )
+    x = None
+    if speed is not None:
+        try:
+            x = check_speed(math.inf if speed == "max" else speed)
+        except ValueError as e:
+            raise InvalidInput("speed", str(e).removeprefix("speed: ")) from None
+    if action == "seek":
+        status = src.status()
+        lo, hi = status["start"], status["end"]
+        if t is None or not (isinstance(t, int | float) and math.isfinite(t)) or not lo <= t <= hi:
+            raise InvalidInput(
+                "t", f"seek needs a time within the recording, {lo:g}..{hi:g} s, got {t!r}"
+            )
+    elif t is not None:
+        raise InvalidInput("t", f"only 'seek' takes a time (action {action!r})")
 
-    kind: SourceKind = "replay"
+    def apply() -> None:
+        if x is not None:
+            src.set_speed(x)
+        if loop is not None:
+            src.set_loop(loop)
+        if action == "play":
+            src.play()
+        elif action == "pause":
+            src.pause()
+        elif action == "step":
+            src.step()
+        elif action == "seek":
+            src.seek(float(t))  # type: ignore[arg-type]
+
+    args: dict[str, Any] = {"action": action}
+    for key, value in (("t", t), ("speed", speed), ("loop", loop)):
+        if value is not None:
+            args[key] = value
+    return args, apply
+
+
+class ArraySource(ReplaySource):
+    """Replays `(T, n)` arrays of position (rad), velocity (rad/s), torque (N·m) and desired
+    position (rad) at times `t` `(T,)` (s), once or in a loop, at real time (`speed` 1).
+
+    `qpos` `(T, model.nq)` is optional (for drawing). Looping shifts the clock so that
+    session time keeps increasing.
+    """
 
     def __init__(
         self,
@@ -40,59 +178,23 @@ class ArraySource:
         model: Any = None,
         links: Sequence[str] = (),
         loop: bool = False,
+        robot: str = "THORMANG3",
     ) -> None:
-        self._joints = tuple(joints)
-        n = len(self._joints)
-        self._t = np.asarray(t, dtype=float)
-        if self._t.ndim != 1 or len(self._t) < 2 or np.any(np.diff(self._t) <= 0):
+        t = np.asarray(t, dtype=float)
+        if t.ndim != 1 or len(t) < 2 or np.any(np.diff(t) <= 0):
             raise ValueError("t must be an increasing (T,) array with T >= 2")
-        arrays = {"q": q, "qd": qd, "tau": tau, "q_des": q_des}
-        for name, a in arrays.items():
-            if np.shape(a) != (len(self._t), n):
-                raise ValueError(f"{name} must have shape {(len(self._t), n)}, got {np.shape(a)}")
-        self._q, self._qd, self._tau, self._q_des = (
-            np.asarray(a, dtype=float) for a in arrays.values()
+        rec = Recording(
+            path="<memory>",
+            robot=robot,
+            joints=tuple(
+                RecordedJoint(j.id, j.name, j.link, j.servo, j.lower, j.upper, j.velocity)
+                for j in joints
+            ),
+            t=t,
+            q=np.asarray(q, dtype=float),
+            qd=np.asarray(qd, dtype=float),
+            tau=np.asarray(tau, dtype=float),
+            q_des=np.asarray(q_des, dtype=float),
+            qpos=None if qpos is None else np.asarray(qpos, dtype=float),
         )
-        self._qpos = None if qpos is None else np.asarray(qpos, dtype=float)
-        self._model = model
-        self._links = tuple(links) or tuple(dict.fromkeys(j.link for j in self._joints))
-        self._loop = loop
-        self._dt = float(np.median(np.diff(self._t)))
-        self._k = 0
-        self._offset = 0.0
-
-    @property
-    def joints(self) -> tuple[JointSpec, ...]:
-        return self._joints
-
-    @property
-    def links(self) -> tuple[str, ...]:
-        return self._links
-
-    @property
-    def model(self) -> Any:
-        return self._model
-
-    @property
-    def dt(self) -> float:
-        return self._dt
-
-    def next_cycle(self) -> SourceCycle | None:
-        k = self._k
-        if k == len(self._t):
-            if not self._loop:
-                return None
-            self._offset += self._t[-1] - self._t[0] + self._dt
-            k = 0
-        self._k = k + 1
-        return SourceCycle(
-            t=float(self._t[k] + self._offset),
-            q=self._q[k],
-            qd=self._qd[k],
-            tau=self._tau[k],
-            q_des=self._q_des[k],
-            qpos=None if self._qpos is None else self._qpos[k],
-        )
-
-    def close(self) -> None:
-        pass
+        super().__init__(rec, loop=loop, model=model, links=links)

@@ -16,22 +16,35 @@ import os
 import queue
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from app.commands import CommandKind, OperatorAction, Sender
 from app.cycle import Cycle
-from app.errors import InvalidInput, LoopNotRunning, NotAvailable
+from app.errors import Busy, InvalidInput, LoopNotRunning, NotAvailable, StopLatched
 from app.events import EventLog
 from app.health import LoopHealth
+from app.limits import RateLimit
 from app.reaction import Reaction, chain_of
-from app.settings import AppSettings
+from app.recorder import DEFAULT_RECORD_DIR, Recorder, describe_session
+from app.replay import replay_command, replay_source
+from app.settings import POLICIES, AppSettings
 from app.sinks import Sink, StreamHub
 from app.sources import Controls, SimSource, Source
-from app.validate import check_config_changes, check_hit, check_planned, check_targets
+from app.validate import (
+    check_config_changes,
+    check_hit,
+    check_planned,
+    check_targets,
+    hit_spec,
+)
 from app.view import view_frame
+from sim import HitCapacityError, HitSpec
 from web.protocol import JointMeta, ViewFrame
 
 __all__ = ["Session"]
@@ -39,9 +52,23 @@ __all__ = ["Session"]
 log = logging.getLogger(__name__)
 
 REPLY_TIMEOUT = 5.0  # s a caller waits for the loop to apply a command
+COMMAND_QUEUE = 64  # commands waiting for the loop at most (then `Busy`, HTTP 429)
+COMMANDS_PER_CYCLE = 8  # commands the loop applies in one cycle at most
+HIT_RATE = 20.0  # hits per second (sustained) a session accepts, all clients together
+HIT_BURST = 20  # hits accepted at once before the rate applies
+OPERATOR_LOG = 256  # operator actions kept in memory
 _HIT_LIVE = 3.0  # s after launch during which a hit's ground truth is still changing
 _HIT_ACTIVE = ("pending", "flying", "contact")  # sim.HitRecord.status of a hit in progress
 _REFRESH_EVERY = 4  # cycles between snapshot refreshes while something is changing
+
+
+@dataclass(frozen=True)
+class _Command:
+    kind: CommandKind
+    args: Mapping[str, Any]
+    sender: Sender
+    fn: Callable[[], Any]
+    future: Future
 
 
 class Session:
@@ -76,14 +103,30 @@ class Session:
             raise ValueError(f"detector settings: {e}") from None
         self._cfg = cfg
         self._det = Detector(cfg, n_joints=len(ids), joint_ids=ids)
+        self._check_dynamics(cfg)
+        self._sync_dynamics()
         self._events = EventLog(ids, settings.events, settings.match_window, self._source.dt)
         names = [j.name for j in self._specs]
         self._reaction = Reaction(names, settings.policy, settings.hold_time)
         self._planned_until = np.full(len(ids), -np.inf)
+        self._reaction_status = self._reaction.status()  # replaced, never mutated
 
         self.stream = StreamHub(settings.stream_queue)
-        self._sinks: list[Sink] = [self.stream, *sinks]
-        self._commands: queue.SimpleQueue[tuple[Callable[[], Any], Future]] = queue.SimpleQueue()
+        self.recorder = Recorder(
+            settings.record_dir or DEFAULT_RECORD_DIR,
+            lambda: describe_session(
+                self.robot()["name"], self._specs, self._source, self._source.dt
+            ),
+            self.config,
+            self.events,
+            self.hits,
+            # Read at the start's cycle boundary: lets a replay re-align the block updates.
+            state=lambda: {"detector_samples_held": self._det.samples_held},
+        )
+        self._sinks: list[Sink] = [self.stream, self.recorder, *sinks]
+        self._commands: queue.Queue[_Command] = queue.Queue(maxsize=COMMAND_QUEUE)
+        self._operator_log: deque[OperatorAction] = deque(maxlen=OPERATOR_LOG)
+        self._hit_rate = RateLimit(HIT_RATE, HIT_BURST)
         self.health_stats = LoopHealth(settings.health_window)
         self._latest: Cycle | None = None
         self._t = 0.0
@@ -91,6 +134,7 @@ class Session:
         self._hits: tuple[dict[str, Any], ...] = ()
         self._hits_live_until = -np.inf
         self._config = self._config_dict()
+        self._operator_config = False  # the operator changed detector settings (replay)
         self._ended = False
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -150,6 +194,11 @@ class Session:
         return self._source.kind
 
     @property
+    def policies(self) -> tuple[str, ...]:
+        """The reaction policies `set_config({"policy": ...})` accepts."""
+        return POLICIES
+
+    @property
     def motions(self) -> tuple[str, ...]:
         return tuple(self._controls.motions) if self._controls else ()
 
@@ -168,7 +217,12 @@ class Session:
         frame = c._cache.get("view")
         if frame is None:
             frame = c._cache["view"] = view_frame(
-                c, self._events.snapshot, self._hits, self.health(), self._config
+                c,
+                self._events.snapshot,
+                self._hits,
+                self.health(),
+                self._config,
+                self._reaction_status,
             )
         return frame
 
@@ -188,14 +242,16 @@ class Session:
             "source_ended": self._ended,
             "policy": self._reaction.policy,
             "stop_latched": self._reaction.latched,
+            "reaction": self._reaction_status,
             "stream_clients": self.stream.n_clients,
             "stream_dropped": self.stream.dropped,
+            "recording": self.recorder.status(),
             **h,
         }
 
     def robot(self) -> dict[str, Any]:
         return {
-            "name": "THORMANG3",
+            "name": getattr(self._source, "robot", "THORMANG3"),
             "joints": [
                 {
                     "id": j.id,
@@ -226,20 +282,24 @@ class Session:
         return [e for e in evs if e["t_end"] is None or max(e["t_end"], e["t_start"]) >= since]
 
     # -- MonitorBackend: commands ------------------------------------------------------------
+    # Each command is validated on the caller's thread (bad input never reaches the loop),
+    # then applied by the loop through `_call`. `sender` says who sent it, for the
+    # operator log ("api:HOST:PORT", "view:CLIENT", "cli", ...).
 
     def hit(
         self,
         link: str,
         *,
-        intensity: str | None = "medium",
+        intensity: str | None = None,
         point: Sequence[float] | None = None,
         direction: Sequence[float] | None = None,
         speed: float | None = None,
         impulse: float | None = None,
         at: float | None = None,
         mode: str | None = None,
+        sender: Sender = "view",
     ) -> int:
-        return self.launch_hit(
+        spec = hit_spec(
             link,
             intensity=intensity,
             point=point,
@@ -248,40 +308,42 @@ class Session:
             impulse=impulse,
             at=at,
             mode=mode,
-        )["hit_id"]
+        )
+        return self.launch_hit(spec, sender=sender)["hit_id"]
 
-    def launch_hit(self, link: str, **kwargs: Any) -> dict[str, Any]:
+    def launch_hit(self, spec: HitSpec, *, sender: Sender = "api") -> dict[str, Any]:
         """Launch the mallet; `{"hit_id", "t"}` (session time of the launch, s)."""
         controls = self._need_controls("hits")
-        args = check_hit(
-            self._links,
-            link,
-            kwargs.get("intensity"),
-            kwargs.get("speed"),
-            kwargs.get("impulse"),
-            kwargs.get("point"),
-            kwargs.get("direction"),
-            kwargs.get("at"),
-            kwargs.get("mode"),
-            self._t,
-        )
+        check_hit(spec, self._links, self._t)
+        if not self._hit_rate.take():
+            raise Busy(f"hits: at most {self._hit_rate.describe()}; try again shortly")
 
         def apply() -> dict[str, Any]:
-            hit_id = controls.hit(**args)
+            try:
+                hit_id = controls.launch(spec)
+            except HitCapacityError as e:
+                raise Busy(f"hits: {e}") from None
             self._hits = tuple(controls.hit_records())
-            self._hits_live_until = max(self._hits_live_until, (args["at"] or self._t) + _HIT_LIVE)
-            return {"hit_id": hit_id, "t": args["at"] if args["at"] is not None else self._t}
+            t0 = spec.at if spec.at is not None else self._t
+            self._hits_live_until = max(self._hits_live_until, t0 + _HIT_LIVE)
+            return {"hit_id": hit_id, "t": t0}
 
-        return self._call(apply)
+        return self._call("hit", spec.to_dict(), apply, sender)
 
-    def set_config(self, changes: Mapping[str, Any]) -> dict[str, Any]:
-        check_config_changes(self._cfg, changes)  # refuse bad input before queueing
+    def set_config(self, changes: Mapping[str, Any], *, sender: Sender = "view") -> dict[str, Any]:
+        """Apply a partial settings change (detector and reaction) as one validated whole."""
+        self._check_dynamics(check_config_changes(self._cfg, self._config, changes)[0])
 
         def apply() -> dict[str, Any]:
-            cfg, reaction = check_config_changes(self._cfg, changes)
-            if cfg is not self._cfg:
+            # Validated again against the settings in force when it is applied: another
+            # change may have landed in between.
+            cfg, reaction = check_config_changes(self._cfg, self._config, changes)
+            if cfg != self._cfg:
+                self._check_dynamics(cfg)
                 self._det.reconfigure(cfg)
                 self._cfg = cfg
+                self._sync_dynamics()
+                self._operator_config = True  # a replay stops following its recording's
             if "policy" in reaction:
                 self._reaction.set_policy(reaction["policy"])
             if "hold_time" in reaction:
@@ -289,20 +351,36 @@ class Session:
             self._config = self._config_dict()
             return dict(self._config)
 
-        return self._call(apply)
+        return self._call("config", dict(changes), apply, sender)
 
-    def set_motion(self, name: str) -> None:
+    def set_motion(self, name: str, *, sender: Sender = "view") -> None:
         controls = self._need_controls("motions")
-        if name not in controls.motions:
-            raise InvalidInput("name", f"unknown motion {name!r}; known: {', '.join(self.motions)}")
-        self._call(lambda: controls.set_motion(name))
+        if not isinstance(name, str) or name not in controls.motions:
+            raise InvalidInput(
+                "name", f"unknown motion {name!r:.60}; known: {', '.join(self.motions)}"
+            )
 
-    def set_targets(self, targets: Mapping[str, float]) -> None:
+        def apply() -> None:
+            self._refuse_while_stopped(f"motion {name!r}")  # latched while it was queued?
+            controls.set_motion(name)
+
+        self._refuse_while_stopped(f"motion {name!r}")
+        self._call("motion", {"name": name}, apply, sender)
+
+    def set_targets(self, targets: Mapping[str, float], *, sender: Sender = "view") -> None:
         controls = self._need_controls("teleoperation")
         checked = check_targets(self._specs, targets)
-        self._call(lambda: controls.set_targets(checked))
 
-    def declare_planned(self, joint_ids: Sequence[int], duration: float) -> dict[str, Any]:
+        def apply() -> None:
+            self._refuse_while_stopped("joint targets")
+            controls.set_targets(checked)
+
+        self._refuse_while_stopped("joint targets")
+        self._call("targets", {"targets": checked}, apply, sender)
+
+    def declare_planned(
+        self, joint_ids: Sequence[int], duration: float, *, sender: Sender = "view"
+    ) -> dict[str, Any]:
         ids = check_planned(self._specs, joint_ids, duration)
 
         def apply() -> dict[str, Any]:
@@ -312,17 +390,111 @@ class Session:
             self._planned_until[cols] = np.maximum(self._planned_until[cols], t1)
             return {"joints": ids, "t_start": t0, "t_end": t1}
 
-        return self._call(apply)
+        return self._call("planned", {"joints": ids, "duration": float(duration)}, apply, sender)
 
-    def clear_stop(self) -> dict[str, Any]:
+    def clear_stop(self, *, sender: Sender = "view") -> dict[str, Any]:
+        """Unlatch a protective stop. The robot keeps the pose it held: that pose becomes
+        its goal (teleoperation targets), so nothing moves until an operator starts a
+        motion or sets targets; the old motion never resumes by itself."""
+
         def apply() -> dict[str, Any]:
             was = self._reaction.latched
-            self._reaction.clear_stop()
+            if was and self._controls is not None and self._latest is not None:
+                q = self._latest.sample.q_des
+                pose = {
+                    j.name: float(np.clip(q[i], j.lower, j.upper))
+                    for i, j in enumerate(self._specs)
+                }
+                self._controls.set_targets(pose)
+            self._reaction.clear_stop(self._t)
+            self._reaction_status = self._reaction.status()
             return {"cleared": was, "t": self._t}
 
-        return self._call(apply)
+        return self._call("stop_clear", {}, apply, sender)
+
+    # -- recording (app/recorder.py): start/stop are "recording" commands of the loop -------
+
+    def recording_status(self) -> dict[str, Any]:
+        return self.recorder.status()
+
+    def start_recording(self, *, sender: Sender = "view") -> dict[str, Any]:
+        """Begin a new MCAP file at the next cycle; its status. `NotAvailable` if recording."""
+        self.recorder.prepare()
+        return self._call("recording", {"action": "start"}, self.recorder.start, sender)
+
+    def stop_recording(self, *, sender: Sender = "view") -> dict[str, Any]:
+        """End the file after this cycle and wait until it is finished; its status."""
+        self._call(
+            "recording", {"action": "stop"}, lambda: self.recorder.stop(self._t, sender), sender
+        )
+        self.recorder.wait_finished()
+        return self.recorder.status()
+
+    def recordings(self) -> list[dict[str, Any]]:
+        """The recordings in the recording directory (`GET /api/recordings`), newest first."""
+        return self.recorder.list()
+
+    def operator_log(self) -> list[dict[str, Any]]:
+        """The most recent operator actions (`/operator` messages), oldest first."""
+        return [a.to_dict() for a in tuple(self._operator_log)]
+
+    # -- replay transport (app/replay.py) ----------------------------------------------------
+
+    def replay_status(self) -> dict[str, Any]:
+        """The `GET /api/replay` object; `NotAvailable` when the source is not a replay."""
+        return replay_source(self._source).status()
+
+    def replay_control(
+        self,
+        action: str,
+        *,
+        t: float | None = None,
+        speed: float | str | None = None,
+        loop: bool | None = None,
+        sender: Sender = "view",
+    ) -> dict[str, Any]:
+        """Play, pause, step, seek (`t`, s of the recording), set `speed`/`loop`; answers
+        the transport state once applied (a step's cycle runs right after)."""
+        args, transport = replay_command(self._source, action, t=t, speed=speed, loop=loop)
+
+        def apply() -> dict[str, Any]:
+            transport()
+            self._ended = self._source.ended
+            return self._source.status()
+
+        return self._call("replay", args, apply, sender)
 
     # -- internals ---------------------------------------------------------------------------
+
+    def _refuse_while_stopped(self, what: str) -> None:
+        cause = self._reaction.stop_cause
+        if self._reaction.latched:
+            why = (
+                ""
+                if cause is None
+                else (
+                    f" at t = {cause.t:.2f} s by {', '.join(cause.joints) or 'an unplanned flag'}"
+                )
+            )
+            raise StopLatched(
+                f"{what} refused: a protective stop is latched{why}; "
+                "clear it first (POST /api/stop/clear)"
+            )
+
+    def _check_dynamics(self, cfg: Any) -> None:
+        """A residual mode needs a source with a dynamic model (`set_dynamics`)."""
+        if cfg.uses_residual and not hasattr(self._source, "set_dynamics"):
+            raise InvalidInput(
+                "mode",
+                f"mode {cfg.mode!r} needs the momentum residual, which this session's "
+                f"source ({self._source.kind!r}) cannot compute",
+            )
+
+    def _sync_dynamics(self) -> None:
+        """Ask the source for the residual's terms exactly when the detector uses them."""
+        set_dynamics = getattr(self._source, "set_dynamics", None)
+        if set_dynamics is not None:
+            set_dynamics(self._cfg.uses_residual)
 
     def _need_controls(self, what: str) -> Controls:
         if self._controls is None:
@@ -337,12 +509,24 @@ class Session:
         d["hold_time"] = self._reaction.hold_time
         return d
 
-    def _call(self, fn: Callable[[], Any]) -> Any:
-        """Run `fn` on the loop thread at the next cycle boundary and return its result."""
+    def _call(
+        self, kind: CommandKind, args: Mapping[str, Any], fn: Callable[[], Any], sender: Sender
+    ) -> Any:
+        """Run `fn` on the loop thread at a cycle boundary and return its result.
+
+        The queue is bounded (`Busy` when full) and the loop applies at most
+        `COMMANDS_PER_CYCLE` a cycle, so no burst of requests can stretch a cycle.
+        """
         if not self.running:
             raise LoopNotRunning("the session loop is not running")
         fut: Future = Future()
-        self._commands.put((fn, fut))
+        try:
+            self._commands.put_nowait(_Command(kind, args, sender, fn, fut))
+        except queue.Full:
+            raise Busy(
+                f"{COMMAND_QUEUE} commands are already waiting for the control loop; "
+                "try again shortly"
+            ) from None
         try:
             return fut.result(timeout=REPLY_TIMEOUT)
         except TimeoutError:
@@ -352,29 +536,46 @@ class Session:
             ) from None
 
     def _apply_commands(self) -> None:
-        while True:
+        for _ in range(COMMANDS_PER_CYCLE):
             try:
-                fn, fut = self._commands.get_nowait()
+                cmd = self._commands.get_nowait()
             except queue.Empty:
                 return
-            if not fut.set_running_or_notify_cancel():
+            if not cmd.future.set_running_or_notify_cancel():
                 continue
+            result: Any = None
+            error: str | None = None
             try:
-                fut.set_result(fn())
+                result = cmd.fn()
+                cmd.future.set_result(result)
             except Exception as e:  # the error goes back to the caller; the loop carries on
-                fut.set_exception(e)
+                error = str(e)
+                cmd.future.set_exception(e)
+            self._announce(OperatorAction(self._t, cmd.kind, cmd.sender, cmd.args, result, error))
+
+    def _announce(self, action: OperatorAction) -> None:
+        """Hand an applied command to the operator log and to every sink that records it."""
+        self._operator_log.append(action)
+        for sink in self._sinks:
+            on_operator = getattr(sink, "on_operator", None)
+            if on_operator is not None:
+                try:
+                    on_operator(action)
+                except Exception:
+                    log.exception("sink %r failed on an operator action", sink)
 
     def _fail_pending(self) -> None:
         while True:
             try:
-                _, fut = self._commands.get_nowait()
+                cmd = self._commands.get_nowait()
             except queue.Empty:
                 return
-            if fut.set_running_or_notify_cancel():
-                fut.set_exception(LoopNotRunning("the session loop stopped"))
+            if cmd.future.set_running_or_notify_cancel():
+                cmd.future.set_exception(LoopNotRunning("the session loop stopped"))
 
     def _run(self) -> None:
         dt = self._source.dt
+        pace = getattr(self._source, "pace", None)
         fast = self.settings.fast
         if not fast:
             _raise_priority()
@@ -390,15 +591,18 @@ class Session:
                 if self.health_stats.errors <= 5 or self.health_stats.errors % 1000 == 0:
                     log.exception("cycle %d failed", self._index)
                 ran = True
-            if not ran:  # the source has ended: wait for commands or close()
+            if not ran:  # the source has ended or is paused: wait for commands or close()
                 self._stop.wait(dt)
+                deadline = time.monotonic()  # a resumed replay starts a fresh schedule
                 continue
             end = time.monotonic()
             overrun = False
-            if fast:
+            # A replay paces itself (its speed, its stamps); every other source runs at dt.
+            period = dt if pace is None else pace()
+            if fast or period <= 0:
                 time.sleep(0)  # offer the GIL to the API threads
             else:
-                deadline += dt
+                deadline += period
                 delay = deadline - end
                 if delay > 0:
                     time.sleep(delay)
@@ -413,13 +617,25 @@ class Session:
         """One control cycle; False when the source has ended."""
         s = self._source.next_cycle()
         if s is None:
-            self._ended = True
+            self._ended = getattr(self._source, "ended", True)  # a paused replay has not
             return False
-        out = self._det.step(s.q, s.qd, s.tau, s.q_des)
+        if getattr(s, "restart", False):  # a replay's seek or wrap: a fresh detector from here
+            self._det.reset()
+        recorded = getattr(s, "settings", None)  # a replay: settings its recording changed to
+        if recorded is not None and not self._operator_config:
+            cfg = self._cfg.replace(**recorded)
+            if cfg != self._cfg:
+                self._det.reconfigure(cfg)
+                self._cfg = cfg
+                self._config = self._config_dict()
+        out = self._det.step(s.q, s.qd, s.tau, s.q_des, momentum=s.momentum, beta=s.beta)
         t = s.t
         planned = t <= self._planned_until
         changed = self._events.update(t, out.collision, out.conditions)
         change = self._reaction.update(t, out.collision & ~planned)
+        st, r = self._reaction_status, self._reaction
+        if change.hold or change.resume or st["latched"] != r.latched or st["policy"] != r.policy:
+            self._reaction_status = r.status()  # what holds and why, for other threads
         if self._controls is not None and (change.hold or change.resume):
             if change.resume:
                 self._controls.resume(change.resume)

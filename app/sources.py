@@ -11,9 +11,12 @@ import dataclasses
 import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Literal, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from sim import HitSpec
 
 __all__ = ["Controls", "JointSpec", "SimSource", "Source", "SourceCycle", "SourceKind"]
 
@@ -38,7 +41,9 @@ class SourceCycle:
     """One control cycle's signals: `(n,)` arrays in `Source.joints` order (rad, rad/s, N·m).
 
     `qpos` is the MuJoCo generalised position `(model.nq,)` for drawing, or None
-    when the source has no model state.
+    when the source has no model state. `momentum` (N·m·s) and `beta` (N·m), `(n,)`: the
+    terms of the momentum residual from the source's dynamic model (`sim.dynamics`), or
+    None when the detector does not ask for them (`wants_dynamics`) or the source has none.
     """
 
     t: float
@@ -47,6 +52,8 @@ class SourceCycle:
     tau: np.ndarray
     q_des: np.ndarray
     qpos: np.ndarray | None = None
+    momentum: np.ndarray | None = None
+    beta: np.ndarray | None = None
 
 
 class Source(Protocol):
@@ -86,7 +93,8 @@ class Controls(Protocol):
     @property
     def motions(self) -> Sequence[str]: ...
 
-    def hit(self, link: str, **kwargs: Any) -> int: ...
+    def launch(self, spec: HitSpec) -> int:
+        """Queue a virtual hit; its `hit_id`. `sim.HitCapacityError` when too many wait."""
 
     def hit_records(self) -> list[dict[str, Any]]:
         """Ground truth of every hit so far (`GET /api/hits` objects)."""
@@ -135,6 +143,23 @@ class SimSource:
 
         #: Detector settings under the operator's: the preset calibrated to these sensors.
         self.detector_defaults: Mapping[str, Any] = detector_calibration()
+        self._terms: Any = None  # sim.dynamics.MomentumTerms while the detector wants them
+
+    @property
+    def wants_dynamics(self) -> bool:
+        """Whether `next_cycle` computes `momentum` and `beta` (the residual modes)."""
+        return self._terms is not None
+
+    def set_dynamics(self, wanted: bool) -> None:
+        """Compute (or stop computing) the residual's terms from the perturbed model of
+        `sim.dynamics` each cycle (about 35-50 µs a cycle). Loop thread only."""
+        if not wanted:
+            self._terms = None
+        elif self._terms is None:
+            from sim.dynamics import DynamicsModel, MomentumTerms
+
+            dyn = DynamicsModel(mounted=self._sim.cfg.mounted)
+            self._terms = MomentumTerms(dyn, dt=self._dt)
 
     @property
     def simulator(self) -> Any:
@@ -162,6 +187,9 @@ class SimSource:
 
     def next_cycle(self) -> SourceCycle:
         s = self._sim.step()
+        momentum = beta = None
+        if self._terms is not None:
+            momentum, beta = self._dynamics_terms(s.q, s.qd, s.q_des)
         # The simulator reuses its buffers between steps: the loop hands these arrays to
         # other threads, so they must be private copies.
         return SourceCycle(
@@ -171,10 +199,26 @@ class SimSource:
             tau=np.array(s.tau, dtype=float),
             q_des=np.array(s.q_des, dtype=float),
             qpos=self._sim.data.qpos.copy(),
+            momentum=momentum,
+            beta=beta,
         )
 
-    def hit(self, link: str, **kwargs: Any) -> int:
-        return int(self._sim.hit(link, **{k: v for k, v in kwargs.items() if v is not None}))
+    def _dynamics_terms(
+        self, q: np.ndarray, qd: np.ndarray, q_des: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """`(p, beta)` from the measured joints; for the free-standing robot the base state
+        (`qpos[:7]`, `qvel[:6]`: what an IMU/state estimator gives) and the soles' ground
+        wrench (what the ankle F/T sensors give) come from the simulation."""
+        if self._terms.mounted:
+            return self._terms.step(q, qd, q_des=q_des)
+        from sim.dynamics import sole_wrenches
+
+        d = self._sim.data
+        wrench = sole_wrenches(self._sim.model, d)
+        return self._terms.step(q, qd, d.qpos[:7], d.qvel[:6], wrench, q_des)
+
+    def launch(self, spec: HitSpec) -> int:
+        return int(self._sim.launch(spec))
 
     def hit_records(self) -> list[dict[str, Any]]:
         # Finished hits no longer change: their dicts are kept, so a long session's history

@@ -19,7 +19,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["CHROMIUM", "CHROMIUM_FLAGS", "ServerProcess"]
+__all__ = ["CHROMIUM", "CHROMIUM_FLAGS", "LOOPBACK", "ServerProcess"]
+
+#: Base URL for `TestClient(app, base_url=LOOPBACK)`: the API refuses Host names that are
+#: not this machine's loopback (DNS rebinding), and TestClient's default is "testserver".
+LOOPBACK = "http://127.0.0.1"
 
 #: Debian's Chromium (Playwright's own browser download cannot work here).
 CHROMIUM = "/usr/bin/chromium"

@@ -1,114 +1,119 @@
 """Synchronous validation of operator commands, before they are queued.
 
 Everything here runs on the caller's thread, so bad input is refused with an
-`InvalidInput` naming the field and nothing reaches the loop.
+`InvalidInput` naming the field and nothing reaches the loop. The rules belong
+to the packages that own the concepts (`DetectorConfig` validates detector
+settings as a whole, `sim.HitSpec` a hit); this module only merges, maps their
+errors to the field at fault, and checks what depends on the session (known
+links and joints, the session clock). Messages never echo unbounded input.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 from app.errors import InvalidInput
 from app.settings import POLICIES
 from app.sources import JointSpec
+from sim import HIT_HORIZON, HitSpec
 
 __all__ = [
-    "INTENSITIES",
+    "MAX_PLANNED_DURATION",
+    "REACTION_KEYS",
+    "READ_ONLY_DETECTOR_KEYS",
     "check_config_changes",
     "check_hit",
     "check_planned",
     "check_targets",
+    "field_of",
+    "hit_spec",
+    "short",
 ]
 
-INTENSITIES = ("light", "medium", "hard")
 # Settings of the reaction, changed through the same PUT /api/config as the detector's.
 REACTION_KEYS = ("policy", "hold_time")
 READ_ONLY_DETECTOR_KEYS = ("dt",)
+MAX_HOLD_TIME = 3600.0  # s
+MAX_PLANNED_DURATION = 3600.0  # s of declared expected contact
+
+_FIELD = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*(?:\[\d+\])?)[:\s]")
 
 
-def _number(field: str, value: Any, *, positive: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise InvalidInput(field, f"must be a finite number, got {value!r}")
-    if positive and value <= 0:
-        raise InvalidInput(field, f"must be > 0, got {value!r}")
-    return float(value)
+def short(value: Any, limit: int = 60) -> str:
+    """`repr(value)` cut to `limit` characters: error messages never echo unbounded input."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
-def _vector3(field: str, value: Any) -> tuple[float, float, float] | None:
-    if value is None:
-        return None
-    if not isinstance(value, Sequence) or isinstance(value, str) or len(value) != 3:
-        raise InvalidInput(field, f"must be 3 numbers (x, y, z in m, world frame), got {value!r}")
-    x, y, z = (_number(f"{field}[{i}]", v) for i, v in enumerate(value))
-    return x, y, z
+def field_of(message: str, known: Sequence[str], default: str = "body") -> str:
+    """The field a package's error message starts with ("window must be ...")."""
+    m = _FIELD.match(message)
+    if m and m.group(1).split("[")[0] in known:
+        return m.group(1)
+    return default
 
 
-def check_hit(
-    links: Sequence[str],
-    link: Any,
-    intensity: Any,
-    speed: Any,
-    impulse: Any,
-    point: Any,
-    direction: Any,
-    at: Any,
-    mode: Any,
-    now: float,
-) -> dict[str, Any]:
-    """The keyword arguments for `Controls.hit`, or `InvalidInput`."""
-    if not isinstance(link, str) or link not in links:
-        raise InvalidInput("link", f"unknown link {link!r}; known links: {', '.join(links)}")
-    if intensity is not None and intensity not in INTENSITIES:
-        raise InvalidInput("intensity", f"{intensity!r} is not one of {', '.join(INTENSITIES)}")
-    if speed is not None:
-        speed = _number("speed", speed, positive=True)
-    if impulse is not None:
-        impulse = _number("impulse", impulse, positive=True)
-    if speed is not None and impulse is not None:
-        raise InvalidInput("speed", "give either speed or impulse, not both")
-    if speed is not None or impulse is not None:
-        intensity = None  # an explicit speed or impulse overrides the preset
-    elif intensity is None:
-        intensity = "medium"
-    p = _vector3("point", point)
-    d = _vector3("direction", direction)
-    if d is not None and math.hypot(*d) < 1e-9:
-        raise InvalidInput("direction", "must not be the zero vector")
-    if at is not None:
-        at = _number("at", at)
-        if at < now:
-            raise InvalidInput("at", f"{at} s is in the past (session time is {now:.3f} s)")
-    if mode is not None and mode not in ("mallet", "pulse"):
-        raise InvalidInput("mode", f"{mode!r} is not one of mallet, pulse")
-    return {
-        "link": link,
-        "intensity": intensity,
-        "speed": speed,
-        "impulse": impulse,
-        "point": p,
-        "direction": d,
-        "at": at,
-        "mode": mode,
-    }
+def _number(field: str, value: Any, lo: float, hi: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise InvalidInput(field, f"must be a number, got {type(value).__name__}")
+    v = float(value)
+    if not math.isfinite(v) or not lo < v <= hi:
+        raise InvalidInput(field, f"must be a finite number in ({lo:g}, {hi:g}], got {v:.6g}")
+    return v
+
+
+def hit_spec(link: Any, **kwargs: Any) -> HitSpec:
+    """A `HitSpec` from loose arguments (None = the default), or `InvalidInput`."""
+    given = {k: v for k, v in kwargs.items() if v is not None}
+    try:
+        return HitSpec(link=link, **given)
+    except ValueError as e:
+        names = [f.name for f in dataclasses.fields(HitSpec)]
+        raise InvalidInput(field_of(str(e), names, "link"), str(e).split(": ", 1)[-1]) from None
+    except TypeError as e:
+        raise InvalidInput("body", str(e)) from None
+
+
+def check_hit(spec: HitSpec, links: Sequence[str], now: float) -> None:
+    """What a `HitSpec` cannot check itself: the link exists, `at` is not past or too far."""
+    if spec.link not in links:
+        raise InvalidInput(
+            "link", f"unknown link {short(spec.link)}; known links: {', '.join(links)}"
+        )
+    if spec.at is not None:
+        if spec.at < now:
+            raise InvalidInput("at", f"{spec.at:.6g} s is in the past (session time {now:.3f} s)")
+        if spec.at > now + HIT_HORIZON:
+            raise InvalidInput(
+                "at",
+                f"{spec.at:.6g} s is more than {HIT_HORIZON:g} s ahead of session time "
+                f"{now:.3f} s (hits are planned at most {HIT_HORIZON:g} s ahead)",
+            )
 
 
 def check_targets(joints: Sequence[JointSpec], targets: Any) -> dict[str, float]:
     """Joint name → target (rad), each known and inside its limits."""
     if not isinstance(targets, Mapping) or not targets:
         raise InvalidInput("targets", "must be a non-empty object of joint name → rad")
+    if len(targets) > len(joints):
+        raise InvalidInput("targets", f"names {len(targets)} joints; the robot has {len(joints)}")
     by_name = {j.name: j for j in joints}
     out = {}
     for name, value in targets.items():
         j = by_name.get(name)
         if j is None:
-            raise InvalidInput(f"targets.{name}", f"unknown joint {name!r}")
-        v = _number(f"targets.{name}", value)
-        if not j.lower <= v <= j.upper:
+            raise InvalidInput(f"targets.{short(name, 40)}", "unknown joint")
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise InvalidInput(f"targets.{name}", f"must be a number, got {type(value).__name__}")
+        v = float(value)
+        if not math.isfinite(v) or not j.lower <= v <= j.upper:
             raise InvalidInput(
-                f"targets.{name}", f"{v} rad is outside the joint's limits [{j.lower}, {j.upper}]"
+                f"targets.{name}",
+                f"{v:.6g} rad is outside the joint's limits [{j.lower:g}, {j.upper:g}]",
             )
         out[name] = v
     return out
@@ -118,46 +123,49 @@ def check_planned(joints: Sequence[JointSpec], joint_ids: Any, duration: Any) ->
     ids = {j.id for j in joints}
     if isinstance(joint_ids, str | bytes) or not isinstance(joint_ids, Sequence) or not joint_ids:
         raise InvalidInput("joints", "must be a non-empty list of joint IDs")
+    if len(joint_ids) > len(ids):
+        raise InvalidInput("joints", f"lists {len(joint_ids)} IDs; the robot has {len(ids)} joints")
     for i, jid in enumerate(joint_ids):
         if isinstance(jid, bool) or not isinstance(jid, int) or jid not in ids:
-            raise InvalidInput(f"joints[{i}]", f"unknown joint ID {jid!r}")
-    _number("duration", duration, positive=True)
-    return list(joint_ids)
+            raise InvalidInput(f"joints[{i}]", f"unknown joint ID {short(jid, 30)}")
+    _number("duration", duration, 0.0, MAX_PLANNED_DURATION)
+    return list(dict.fromkeys(joint_ids))
 
 
-def check_config_changes(cfg: Any, changes: Any) -> tuple[Any, dict[str, Any]]:
-    """Validate a partial `PUT /api/config` body against detector config `cfg`.
+def check_config_changes(
+    cfg: Any, current: Mapping[str, Any], changes: Any
+) -> tuple[Any, dict[str, Any]]:
+    """Merge a partial `PUT /api/config` body into the settings in force and validate the
+    result as a whole.
 
-    Returns the new `DetectorConfig` and the reaction changes. Each detector
-    key is tried on its own first so that the error names the field at fault.
+    `cfg` is the `DetectorConfig` in force and `current` the `GET /api/config` object.
+    Read-only fields are accepted when unchanged, so a GET body can be sent back as it is.
+    Returns the new `DetectorConfig` (validated by the detector package itself) and the
+    reaction changes.
     """
     if not isinstance(changes, Mapping):
         raise InvalidInput("body", "must be an object of settings")
-    det_keys = {f.name for f in dataclasses.fields(cfg)}
+    det_keys = [f.name for f in dataclasses.fields(cfg)]
+    known = sorted((set(det_keys) - set(READ_ONLY_DETECTOR_KEYS)) | set(REACTION_KEYS))
     det: dict[str, Any] = {}
     reaction: dict[str, Any] = {}
     for key, value in changes.items():
         if key in READ_ONLY_DETECTOR_KEYS:
-            raise InvalidInput(key, "is the control cycle and cannot change while running")
-        if key in det_keys:
-            if isinstance(value, list):
-                value = tuple(value)
-            try:
-                cfg.replace(**{key: value})
-            except (ValueError, TypeError) as e:
-                raise InvalidInput(key, str(e)) from None
-            det[key] = value
+            if value != current.get(key):
+                raise InvalidInput(key, "is the control cycle and cannot change while running")
+        elif key in det_keys:
+            det[key] = tuple(value) if isinstance(value, list) else value
         elif key == "policy":
             if value not in POLICIES:
-                raise InvalidInput("policy", f"{value!r} is not one of {', '.join(POLICIES)}")
+                raise InvalidInput("policy", f"{short(value)} is not one of {', '.join(POLICIES)}")
             reaction[key] = value
         elif key == "hold_time":
-            reaction[key] = _number("hold_time", value, positive=True)
+            reaction[key] = _number("hold_time", value, 0.0, MAX_HOLD_TIME)
         else:
-            known = sorted((det_keys - set(READ_ONLY_DETECTOR_KEYS)) | set(REACTION_KEYS))
-            raise InvalidInput(key, f"unknown setting; known: {', '.join(known)}")
+            raise InvalidInput(short(key, 40), f"unknown setting; known: {', '.join(known)}")
+    if not det:
+        return cfg, reaction
     try:
-        new = cfg.replace(**det) if det else cfg
+        return cfg.replace(**det), reaction
     except (ValueError, TypeError) as e:
-        raise InvalidInput(next(iter(det)), str(e)) from None
-    return new, reaction
+        raise InvalidInput(field_of(str(e), det_keys, next(iter(det))), str(e)) from None

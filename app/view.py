@@ -24,6 +24,7 @@ def view_frame(
     hits: Sequence[Mapping[str, Any]],
     health: Mapping[str, Any],
     config: Mapping[str, Any],
+    reaction: Mapping[str, Any] | None = None,
 ) -> ViewFrame:
     out, s = c.out, c.sample
     names = [j.name for j in c.joints]
@@ -53,4 +54,7 @@ def view_frame(
         hits=hits,
         health=health,
         config=config,
+        reaction=reaction or {},
+        recorded_collision=getattr(s, "recorded_collision", None),
+        t_recording=getattr(s, "t_recording", None),
     )

@@ -7,10 +7,19 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
+from .command import grace_series
 from .config import DetectorConfig
 from .core import as_joint_ids, check_sample
 from .identify import identify
 from .output import Series, empty_arrays
+from .residual import (
+    check_terms,
+    check_threshold,
+    fuse_modes,
+    residual_flags,
+    residual_series,
+    servo_settings,
+)
 from .sliding import sliding_local_stats
 from .window import finish, window_stats
 
@@ -28,10 +37,15 @@ def detect(
     q_des: object,
     cfg: DetectorConfig | None = None,
     joint_ids: Sequence[int] | None = None,
+    *,
+    momentum: object = None,
+    beta: object = None,
 ) -> Series:
     """Run the detector over a whole recording; each input `(T, n)`.
 
     Gives exactly what `Detector.step` gives when fed the rows one at a time.
+    `momentum`, `beta` `(T, n)`: as in `Detector.step` (residual modes only;
+    `sim.dynamics.offline_terms` computes them from recorded joint states).
     """
     cfg = cfg if cfg is not None else DetectorConfig()
     if not isinstance(cfg, DetectorConfig):
@@ -54,6 +68,16 @@ def detect(
     out = empty_arrays(shape)
     out["fault"] = ~np.isfinite(x).all(axis=0)
     ready = np.arange(n_cycles) >= m
+    if cfg.uses_residual:
+        thr = check_threshold(cfg.residual_threshold, n)
+        mom = check_terms("momentum", momentum, shape, cfg.mode)
+        bet = check_terms("beta", beta, shape, cfg.mode)
+        servo = servo_settings(cfg, n)
+        k_, w_ = cfg.residual_gain, cfg.residual_median
+        r, valid = residual_series(x[2], mom, bet, k_, w_, cfg.dt, *servo, *x[[0, 1, 3]])
+        out["residual"] = r
+        out["residual_flag"] = residual_flags(r, valid, thr, cfg.residual_margin)
+        out["fault"] |= ~(np.isfinite(mom) & np.isfinite(bet))
     if n_cycles <= m:
         return Series(ready=ready, joint_ids=ids, **out)
 
@@ -64,6 +88,7 @@ def detect(
         source = cycles - m
     else:
         source = (cycles // m) * m - m  # the window computed at the block's start
+    grace = grace_series(x[3], cfg) if cfg.grace > 0 else None
     recompute = np.unique(source)
     per_chunk = max(1, _CHUNK_ROWS // n)
     for start in range(0, len(recompute), per_chunk):
@@ -83,7 +108,8 @@ def detect(
         raw = st.raw.reshape(len(js), n, 3)[pos]
         st_ready = st.ready.reshape(len(js), n)[pos]
         fmed = st.filtered_median.reshape(len(js), n)[pos]
-        res = identify(x[:, ks], x[:, ks - 1], raw, st_ready, fmed, cfg)
+        g = None if grace is None else (grace[0][ks], grace[1][ks])
+        res = identify(x[:, ks], x[:, ks - 1], raw, st_ready, fmed, cfg, g)
         for key, value in res.items():
             out[key][ks] = value
         out["outliers"][ks] = np.where(st_ready, st.outliers.reshape(len(js), n)[pos], 0)
@@ -94,4 +120,8 @@ def detect(
             st_ready, st.filtered_last.reshape(len(js), n)[pos], 0.0
         )
         out["joint_ready"][ks] = st_ready
+    if cfg.uses_residual:
+        out["fault"] |= ~(np.isfinite(mom) & np.isfinite(bet))  # identify rewrote ready rows
+        fused = fuse_modes(out["collision"][m:], out["residual_flag"][m:], cfg.mode)
+        out["collision"][m:] = fused & ~out["fault"][m:]
     return Series(ready=ready, joint_ids=ids, **out)

@@ -8,24 +8,39 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal, get_args
 
-__all__ = ["DetectorConfig", "Fill", "Fusion", "Update"]
+__all__ = ["Condition1", "DetectorConfig", "Fill", "Fusion", "Mode", "Update"]
 
 Fill = Literal["linear", "clip"]
 Update = Literal["block", "sliding"]
 Fusion = Literal["all", "any", "majority"]
+#: What condition 1 watches: the measured position's change (the paper) or the change of
+#: the tracking error Pc − Pd (a commanded motion moves Pd too; an impact does not).
+Condition1 = Literal["position", "tracking"]
+#: What gives the final flag: the paper's conditions, the momentum residual, or both fused.
+Mode = Literal["conditions", "residual", "either", "both"]
 
-#: Upper bound on the stored window, in cycles (about 1 min at 125 Hz): past
-#: that the detector would be holding far more history than a collision needs.
-MAX_WINDOW = 8192
+# Cost model (docs/detector.md, "Cost limits"; measured by `python -m bench.detector --cost`).
+# A block step's worst cycle (the threshold recompute) sorts `window` local windows of
+# `hampel_window` samples per joint, ~20 ns per sample: about 2 ms for 30 joints at
+# window × hampel_window = 2500. A sliding step re-sorts about `hampel_window` local
+# windows every cycle: ~hampel_window² samples per joint. The limits keep the worst
+# step of 30 joints within about a quarter of the 8 ms control cycle.
+#: Upper bound on the window, in cycles (4 s at 125 Hz): far more history than a
+#: collision needs.
+MAX_WINDOW = 500
+#: Upper bound on the Hampel filter's local window, samples.
+MAX_HAMPEL_WINDOW = 31
+#: Upper bound on window × hampel_window (samples sorted per joint at a block recompute).
+MAX_WINDOW_WORK = 2500
 
 
 def _triple(name: str, value: Any) -> tuple[float, float, float]:
     if isinstance(value, str | bytes):
-        raise ValueError(f"{name} must be a sequence of 3 numbers, got {value!r}")
+        raise ValueError(f"{name} must be a sequence of 3 numbers, got {_r(value)}")
     try:
         items = tuple(_float(name, v) for v in value)
     except TypeError:
-        raise ValueError(f"{name} must be a sequence of 3 numbers, got {value!r}") from None
+        raise ValueError(f"{name} must be a sequence of 3 numbers, got {_r(value)}") from None
     if len(items) != 3:
         raise ValueError(f"{name} must have 3 entries (one per condition), got {len(items)}")
     if any(v < 0 for v in items):
@@ -48,6 +63,15 @@ class DetectorConfig:
         scale: per-condition factor on the window requirement (position change, tracking
             error, torque slope).
         floor: per-condition lower bound on the effective threshold (rad, rad, N·m/s).
+        condition1: "position" (the paper: v1 = |ΔPc|, T1 = max |ΔPc|) or "tracking"
+            (v1 = |Δ(Pc − Pd)|, T1 = max |Δ(Pc − Pd)| over the window).
+        grace: s after a commanded change (below) during which a joint's conditions do not
+            raise its flag; 0 = none (the paper). At most (2·window − 2)·dt.
+        grace_jerk: rad/s²: a change of the commanded acceleration between two cycles
+            above this is a commanded change (a new target, a hold, a resume).
+        grace_scale: factor (>= 1) on every joint's effective thresholds during `grace` s
+            after a commanded change on any joint: the reaction torques of a commanded
+            acceleration travel through the body to joints whose own command is steady.
     """
 
     dt: float = 0.008
@@ -59,6 +83,37 @@ class DetectorConfig:
     fusion: Fusion = "all"
     scale: tuple[float, float, float] = field(default=(1.0, 1.0, 1.0))
     floor: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0))
+    # --- command-aware conditions (docs/detector.md "Telling motion from impact"); the
+    # --- defaults are the paper's reading.
+    condition1: Condition1 = "position"
+    grace: float = 0.0
+    grace_jerk: float = 3.0
+    grace_scale: float = 1.0
+
+    # --- model-based residual (docs/detector.md "The momentum residual"); the defaults
+    # --- leave the paper's conditions alone ("conditions" ignores every field below).
+    #: "conditions" (the paper), "residual" (momentum observer only), "either" (OR of the
+    #: two flags), "both" (AND).
+    mode: Mode = "conditions"
+    #: K, 1/s: bandwidth of the momentum observer (time constant 1/K).
+    residual_gain: float = 50.0
+    #: Factor on every joint's threshold (the sweepable knob): flag iff |r| > margin·threshold.
+    residual_margin: float = 1.0
+    #: Per-joint threshold on |r|, N·m, in detector column order; None = not calibrated
+    #: (a residual mode then refuses to start; `jointguard calibrate` writes one).
+    residual_threshold: tuple[float, ...] | None = None
+    #: Odd number of torque samples in the glitch median (1 = none); delays the residual
+    #: by (w - 1) / 2 cycles.
+    residual_median: int = 5
+    #: Servo-consistency glitch gate, per joint N·m (None = off): a torque reading farther
+    #: than this from the servo law `kp·(q_des − q) − kv·q̇` is replaced by the law's value
+    #: (at most 2 cycles in a row), without delay. Needs the two fitted servo terms below.
+    residual_gate: tuple[float, ...] | None = None
+    #: Servo law per joint (fitted by `jointguard calibrate`): N·m/rad and N·m·s/rad.
+    residual_servo_kp: tuple[float, ...] | None = None
+    residual_servo_kv: tuple[float, ...] | None = None
+    #: The servos' torque limits, N·m (the law is clipped to them); None = unlimited.
+    residual_servo_limit: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -78,12 +133,94 @@ class DetectorConfig:
             raise ValueError(
                 f"hampel_window ({self.hampel_window}) must not exceed window ({self.window})"
             )
+        if self.hampel_window > MAX_HAMPEL_WINDOW:
+            raise ValueError(
+                f"hampel_window must be at most {MAX_HAMPEL_WINDOW} samples (its cost grows "
+                f"with its square every cycle), got {self.hampel_window}"
+            )
+        if self.window * self.hampel_window > MAX_WINDOW_WORK:
+            raise ValueError(
+                f"window × hampel_window must be at most {MAX_WINDOW_WORK} (the cost of a "
+                f"threshold update), got {self.window} × {self.hampel_window}"
+            )
         for name, options in (("fill", Fill), ("update", Update), ("fusion", Fusion)):
             value = getattr(self, name)
             if value not in get_args(options):
-                raise ValueError(f"{name} must be one of {get_args(options)}, got {value!r}")
+                raise ValueError(f"{name} must be one of {get_args(options)}, got {_r(value)}")
         set_(self, "scale", _triple("scale", self.scale))
         set_(self, "floor", _triple("floor", self.floor))
+        self._check_command()
+        self._check_residual()
+
+    def _check_command(self) -> None:
+        """Validation of the command-aware options."""
+        set_ = object.__setattr__
+        if self.condition1 not in get_args(Condition1):
+            raise ValueError(
+                f"condition1 must be one of {get_args(Condition1)}, got {self.condition1!r}"
+            )
+        set_(self, "grace", _nonneg_float("grace", self.grace))
+        longest = (2 * self.window - 2) * self.dt
+        if round(self.grace / self.dt) > 2 * self.window - 2:
+            raise ValueError(
+                f"grace must be at most (2·window − 2)·dt = {longest:g} s "
+                f"(the detector keeps 2·window samples), got {self.grace}"
+            )
+        set_(self, "grace_jerk", _positive_float("grace_jerk", self.grace_jerk))
+        set_(self, "grace_scale", _float("grace_scale", self.grace_scale))
+        if self.grace_scale < 1:
+            raise ValueError(f"grace_scale must be >= 1, got {self.grace_scale}")
+
+    def _check_residual(self) -> None:
+        """Validation of the residual block (kept apart from the conditions' settings)."""
+        set_ = object.__setattr__
+        if self.mode not in get_args(Mode):
+            raise ValueError(f"mode must be one of {get_args(Mode)}, got {self.mode!r}")
+        set_(self, "residual_gain", _positive_float("residual_gain", self.residual_gain))
+        if self.residual_gain * self.dt > 50:
+            raise ValueError(
+                f"residual_gain must be at most {50 / self.dt:g} 1/s at dt={self.dt}, "
+                f"got {self.residual_gain}"
+            )
+        set_(self, "residual_margin", _positive_float("residual_margin", self.residual_margin))
+        set_(self, "residual_median", _int("residual_median", self.residual_median))
+        if not 1 <= self.residual_median <= 9 or self.residual_median % 2 == 0:
+            raise ValueError(
+                f"residual_median must be an odd number from 1 to 9, got {self.residual_median}"
+            )
+        thr = self.residual_threshold
+        if thr is not None:
+            set_(self, "residual_threshold", _vector("residual_threshold", thr, positive=True))
+        elif self.mode != "conditions":
+            raise ValueError(
+                f"residual_threshold is required with mode={self.mode!r}: per-joint N·m "
+                "thresholds (run `jointguard calibrate`)"
+            )
+        for name in _RESIDUAL_VECTORS[1:]:
+            value = getattr(self, name)
+            if value is not None:
+                positive = name in ("residual_gate", "residual_servo_limit")
+                set_(self, name, _vector(name, value, positive=positive))
+        servo = (self.residual_servo_kp, self.residual_servo_kv)
+        if self.residual_gate is not None:
+            if None in servo:
+                raise ValueError(
+                    "residual_gate needs residual_servo_kp and residual_servo_kv (the servo "
+                    "law it compares the torque with; `jointguard calibrate` fits them)"
+                )
+            lim = self.residual_servo_limit
+            sizes = (len(self.residual_gate), len(servo[0]), len(servo[1]))
+            if len(set(sizes)) > 1 or (lim is not None and len(lim) != sizes[0]):
+                raise ValueError(
+                    "residual_gate, residual_servo_kp, residual_servo_kv (and "
+                    f"residual_servo_limit) must have as many entries each, got {sizes}"
+                    + ("" if lim is None else f" and {len(lim)}")
+                )
+
+    @property
+    def uses_residual(self) -> bool:
+        """True when the final flag needs the momentum residual (momentum and beta inputs)."""
+        return self.mode != "conditions"
 
     def replace(self, **changes: Any) -> DetectorConfig:
         """A validated copy with `changes` applied; unknown names raise ValueError."""
@@ -102,36 +239,65 @@ class DetectorConfig:
         out = dataclasses.asdict(self)
         out["scale"] = list(self.scale)
         out["floor"] = list(self.floor)
+        for name in _RESIDUAL_VECTORS:
+            if out[name] is not None:
+                out[name] = list(out[name])
         return out
+
+
+def _r(value: Any) -> str:
+    """`repr(value)`, cut short: an error never echoes unbounded input."""
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+#: The residual's per-joint settings (tuples inside, lists in `to_dict`).
+_RESIDUAL_VECTORS = (
+    "residual_threshold",
+    "residual_gate",
+    "residual_servo_kp",
+    "residual_servo_kv",
+    "residual_servo_limit",
+)
+
+
+def _vector(name: str, value: Any, positive: bool) -> tuple[float, ...]:
+    """A per-joint tuple of finite numbers (1..1024 of them), > 0 if `positive`."""
+    if isinstance(value, str | bytes) or not hasattr(value, "__iter__"):
+        raise ValueError(f"{name} must be a list of numbers, got {value!r}")
+    items = tuple((_positive_float if positive else _float)(name, v) for v in value)
+    if not 1 <= len(items) <= 1024:
+        raise ValueError(f"{name} must have 1 to 1024 entries, got {len(items)}")
+    return items
 
 
 def _int(name: str, value: Any) -> int:
     if isinstance(value, bool) or not _float(name, value).is_integer():
-        raise ValueError(f"{name} must be a whole number, got {value!r}")
+        raise ValueError(f"{name} must be a whole number, got {_r(value)}")
     return int(value)
 
 
 def _float(name: str, value: Any) -> float:
     if isinstance(value, bool | str | bytes):
-        raise ValueError(f"{name} must be a number, got {value!r}")
+        raise ValueError(f"{name} must be a number, got {_r(value)}")
     try:
         out = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"{name} must be a number, got {_r(value)}") from None
     if not math.isfinite(out):
-        raise ValueError(f"{name} must be finite, got {value!r}")
+        raise ValueError(f"{name} must be finite, got {_r(value)}")
     return out
 
 
 def _positive_float(name: str, value: Any) -> float:
     out = _float(name, value)
     if out <= 0:
-        raise ValueError(f"{name} must be > 0, got {value!r}")
+        raise ValueError(f"{name} must be > 0, got {_r(value)}")
     return out
 
 
 def _nonneg_float(name: str, value: Any) -> float:
     out = _float(name, value)
     if out < 0:
-        raise ValueError(f"{name} must be >= 0, got {value!r}")
+        raise ValueError(f"{name} must be >= 0, got {_r(value)}")
     return out

@@ -6,9 +6,18 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .command import grace_cycles, grace_step
 from .config import DetectorConfig
 from .identify import identify
 from .output import StepOutput, empty_arrays
+from .residual import (
+    ResidualObserver,
+    check_terms,
+    check_threshold,
+    fuse_modes,
+    residual_flags,
+    servo_settings,
+)
 from .sliding import SlidingHampel
 from .window import WindowStats, finish, window_stats
 
@@ -64,6 +73,8 @@ class Detector:
         if not isinstance(self._cfg, DetectorConfig):
             raise ValueError(f"cfg must be a DetectorConfig, got {type(cfg).__name__}")
         self._alloc(self._cfg.window)
+        self._obs: ResidualObserver | None = None
+        self._setup_residual(self._cfg)
 
     def _alloc(self, window: int) -> None:
         self._cap = 2 * window
@@ -95,6 +106,23 @@ class Detector:
     def reset(self) -> None:
         """Forget all samples: start-up begins again."""
         self._alloc(self._cfg.window)
+        self._obs = None
+        self._setup_residual(self._cfg)
+
+    def _setup_residual(self, cfg: DetectorConfig) -> None:
+        """The momentum observer for a residual mode: kept across changes of gain, dt,
+        margin or thresholds, new (re-anchored) when the median changes; none otherwise."""
+        self._thr = check_threshold(cfg.residual_threshold, self._n)
+        servo = servo_settings(cfg, self._n)
+        if not cfg.uses_residual:
+            self._obs = None
+        elif self._obs is None or self._obs.median != cfg.residual_median:
+            self._obs = ResidualObserver(
+                self._n, cfg.residual_gain, cfg.residual_median, cfg.dt, *servo
+            )
+        else:
+            self._obs.set_gain(cfg.residual_gain, cfg.dt)
+            self._obs.set_servo(*servo)
 
     def reconfigure(self, cfg: DetectorConfig) -> None:
         """Apply new settings from the next cycle on, keeping the stored samples.
@@ -107,6 +135,8 @@ class Detector:
         """
         if not isinstance(cfg, DetectorConfig):
             raise ValueError(f"cfg must be a DetectorConfig, got {type(cfg).__name__}")
+        check_threshold(cfg.residual_threshold, self._n)  # refuse before changing anything
+        servo_settings(cfg, self._n)
         if cfg.window != self._cfg.window:
             keep = min(self._count, self._cap, 2 * cfg.window)
             kept = self._latest(keep) if keep else None
@@ -116,6 +146,7 @@ class Detector:
                     self._push(kept[:, :, j])
         if cfg.hampel_window != self._cfg.hampel_window:
             self._sliding = SlidingHampel(self._n, cfg.window, cfg.hampel_window, self._cap)
+        self._setup_residual(cfg)
         self._cfg = cfg
         self._stale = True
 
@@ -143,8 +174,22 @@ class Detector:
         self._sliding.prime(stats.hampel_median, stats.hampel_mad, self._w, k)
         return stats
 
-    def step(self, q: object, qd: object, tau: object, q_des: object) -> StepOutput:
-        """One control cycle: `Pc, Vc, Tc, Pd`, each `(n,)` (rad, rad/s, N·m, rad)."""
+    def step(
+        self,
+        q: object,
+        qd: object,
+        tau: object,
+        q_des: object,
+        *,
+        momentum: object = None,
+        beta: object = None,
+    ) -> StepOutput:
+        """One control cycle: `Pc, Vc, Tc, Pd`, each `(n,)` (rad, rad/s, N·m, rad).
+
+        `momentum` (N·m·s) and `beta` (N·m), `(n,)`: the joints' generalized momentum and
+        the model's β of the cycle (`sim.dynamics`); required in the residual modes,
+        ignored in mode "conditions".
+        """
         shape = (self._n,)
         cur = np.stack(
             [
@@ -155,9 +200,19 @@ class Detector:
             ]
         )
         cfg, k, m = self._cfg, self._count, self._cfg.window
+        res = None
+        if self._obs is not None:
+            mom = check_terms("momentum", momentum, shape, cfg.mode)
+            bet = check_terms("beta", beta, shape, cfg.mode)
+            r, valid = self._obs.step(cur[2], mom, bet, cur[0], cur[1], cur[3])
+            rfault = ~(np.isfinite(mom) & np.isfinite(bet))
+            res = (r, residual_flags(r, valid, self._thr, cfg.residual_margin), rfault)
         if k < m:
             arrays = empty_arrays(shape)
             arrays["fault"] = ~np.isfinite(cur).all(axis=0)
+            if res is not None:
+                arrays["residual"], arrays["residual_flag"] = res[0], res[1]
+                arrays["fault"] |= res[2]
             self._push(cur)
             return StepOutput(ready=False, joint_ids=self._ids, **arrays)
         phase = 0 if cfg.update == "sliding" else k % m
@@ -169,8 +224,19 @@ class Detector:
         self._stale = False
         st = self._stats
         prev = self._latest(1)[:, :, 0]
-        out = identify(cur, prev, st.raw, st.ready, st.filtered_median, cfg)
+        grace = None
+        if cfg.grace > 0:  # the commands of the last cycles (NaN before start-up)
+            g = grace_cycles(cfg)
+            pd = np.concatenate([self._latest(g + 2)[3], cur[3][:, None]], axis=1)
+            grace = grace_step(pd, cfg)
+        out = identify(cur, prev, st.raw, st.ready, st.filtered_median, cfg, grace)
         self._push(cur)
+        if res is None:
+            out["residual"], out["residual_flag"] = np.zeros(shape), np.zeros(shape, dtype=bool)
+        else:
+            out["residual"], out["residual_flag"] = res[0], res[1]
+            out["fault"] = out["fault"] | res[2]
+            out["collision"] = fuse_modes(out["collision"], res[1], cfg.mode) & ~out["fault"]
         return StepOutput(
             ready=True,
             outliers=np.where(st.ready, st.outliers, 0),

@@ -32,6 +32,10 @@ class StepOutput:
     readings: np.ndarray  # (n, 3) (Tc, Pc, Vc) of this cycle (DJC / FDJC)
     joint_ready: np.ndarray  # (n,) bool, the joint's window had >= 3 finite samples
     joint_ids: np.ndarray  # (n,) int, IDs of the columns
+    # Momentum residual (detector/residual.py): 0 / False in mode "conditions". `residual`
+    # is the observer's external-torque estimate for cycle k - (residual_median - 1) / 2.
+    residual: np.ndarray  # (n,) N·m
+    residual_flag: np.ndarray  # (n,) bool, |residual| > residual_margin · residual_threshold
 
     @property
     def detected_ids(self) -> list[int]:
@@ -64,6 +68,8 @@ class Series:
     readings: np.ndarray  # (T, n, 3)
     joint_ready: np.ndarray  # (T, n) bool
     joint_ids: np.ndarray  # (n,) int
+    residual: np.ndarray  # (T, n) N·m
+    residual_flag: np.ndarray  # (T, n) bool
 
     def __len__(self) -> int:
         return len(self.ready)
@@ -92,4 +98,6 @@ def empty_arrays(shape: tuple[int, ...]) -> dict[str, np.ndarray]:
         "filtered_torque": z(shape),
         "readings": z((*shape, 3)),
         "joint_ready": z(shape, dtype=bool),
+        "residual": z(shape),
+        "residual_flag": z(shape, dtype=bool),
     }

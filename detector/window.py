@@ -24,7 +24,7 @@ MIN_FINITE = 3
 class WindowStats:
     """Per-row results over one window; shapes `(N,)` or `(N, 3)`."""
 
-    raw: np.ndarray  # (N, 3) T1 (MAM), T2 (dP_max), T3 (S_max), before scale/floor
+    raw: np.ndarray  # (N, 3) T1 (MAM, or max |Δ(Pc−Pd)|), T2 (dP_max), T3 (S_max), unscaled
     outliers: np.ndarray  # (N,) int, torque samples the filter replaced
     ranges: np.ndarray  # (N, 3) max - min of position, velocity, filtered torque
     filtered_median: np.ndarray  # (N,) median of the filtered torque
@@ -102,8 +102,10 @@ def finish(
     filtered, outl = _replace(tau, med, mad, cfg.n_sigmas, cfg.fill)
     if all_valid:  # no NaN to step around: fewer, larger numpy calls
         raw = np.empty((pos.shape[0], 3))
-        raw[:, 0] = np.abs(pos[:, 1:] - pos[:, :-1]).max(axis=1)
-        raw[:, 1] = np.abs(pos - des).max(axis=1)
+        err = pos - des
+        c1 = err if cfg.condition1 == "tracking" else pos
+        raw[:, 0] = np.abs(c1[:, 1:] - c1[:, :-1]).max(axis=1)
+        raw[:, 1] = np.abs(err).max(axis=1)
         raw[:, 2] = np.abs(filtered[:, 1:] - filtered[:, :-1]).max(axis=1) / cfg.dt
         ranges = np.empty((pos.shape[0], 3))
         for j, x in enumerate((pos, vel, filtered)):  # three signals, not joints
@@ -119,7 +121,7 @@ def finish(
             mad,
         )
     raw = np.empty((pos.shape[0], 3))
-    raw[:, 0] = _max_abs_diff(pos)
+    raw[:, 0] = _max_abs_diff(pos - des if cfg.condition1 == "tracking" else pos)
     raw[:, 1] = _max_abs_diff_pair(pos, des)
     raw[:, 2] = _max_abs_diff(filtered) / cfg.dt
     ranges = np.stack([_span(pos), _span(vel), _span(filtered)], axis=1)

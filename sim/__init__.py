@@ -12,17 +12,33 @@ See docs/sim.md.
 
 from . import robot
 from .config import MOTIONS, SimConfig
-from .mallet import INTENSITY_IMPULSE, INTENSITY_SPEED, HitRecord
+from .hitspec import DEFAULT_INTENSITY, INTENSITIES, HitMode, HitSpec, Intensity
+from .mallet import (
+    HIT_HORIZON,
+    INTENSITY_IMPULSE,
+    INTENSITY_SPEED,
+    MAX_PENDING_HITS,
+    HitCapacityError,
+    HitRecord,
+)
 from .model import build_mjcf, build_model
 from .robot import JOINTS, JointInfo, joint_by_id, joint_by_name
 from .simulator import Sample, Simulator
 
 __all__ = [
+    "DEFAULT_INTENSITY",
+    "HIT_HORIZON",
+    "INTENSITIES",
     "INTENSITY_IMPULSE",
     "INTENSITY_SPEED",
     "JOINTS",
+    "MAX_PENDING_HITS",
     "MOTIONS",
+    "HitCapacityError",
+    "HitMode",
     "HitRecord",
+    "HitSpec",
+    "Intensity",
     "JointInfo",
     "Sample",
     "SimConfig",

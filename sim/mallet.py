@@ -28,10 +28,9 @@ import numpy as np
 from . import model as _model
 from ._geometry import frame_from_z, mat_to_quat
 from .config import SimConfig
+from .hitspec import DEFAULT_INTENSITY, HitMode, Intensity
 from .robot import LINKS
 
-Intensity = Literal["light", "medium", "hard"]
-HitMode = Literal["mallet", "pulse"]
 HitStatus = Literal["pending", "flying", "contact", "done", "missed"]
 
 INTENSITY_SPEED: dict[str, float] = {"light": 1.0, "medium": 2.0, "hard": 4.0}
@@ -41,6 +40,17 @@ MISS_AFTER = 0.5  # s
 CONTACT_GAP_STEPS = 3
 LEAVE_TIME = 0.1  # s of flight after contact before parking
 MAX_CONTACT = 0.2  # s: a mallet still touching after this is withdrawn
+#: Hits waiting for launch or a free mallet: each is looked at every cycle, so their number
+#: is what a client could otherwise grow without end.
+MAX_PENDING_HITS = 16
+#: s ahead of session time a hit may be planned.
+HIT_HORIZON = 60.0
+#: Ground-truth records kept (the oldest finished ones go first).
+MAX_HIT_RECORDS = 1000
+
+
+class HitCapacityError(ValueError):
+    """Too many hits are waiting; try again once some have flown."""
 
 
 @dataclass
@@ -145,7 +155,7 @@ class HitManager:
         self,
         link: str,
         now: float,
-        intensity: Intensity | None = "hard",
+        intensity: Intensity | None = DEFAULT_INTENSITY,
         speed: float | None = None,
         impulse: float | None = None,
         point=None,
@@ -155,7 +165,16 @@ class HitManager:
         duration: float | None = None,
     ) -> HitRecord:
         if not isinstance(link, str) or link not in LINKS:
-            raise ValueError(f"unknown link {link!r}; links: {', '.join(LINKS)}")
+            raise ValueError(f"unknown link {link!r:.80}; links: {', '.join(LINKS)}")
+        if len(self.pending) >= MAX_PENDING_HITS:
+            raise HitCapacityError(
+                f"{len(self.pending)} hits are already waiting (at most {MAX_PENDING_HITS})"
+            )
+        if at is not None and isinstance(at, int | float) and at > now + HIT_HORIZON:
+            raise ValueError(
+                f"at: {float(at):.6g} s is more than {HIT_HORIZON:g} s ahead of session time "
+                f"{now:.3f} s"
+            )
         body = self.m.body(link).id
         geoms = self._link_geoms(body)
         if len(geoms) == 0:
@@ -202,6 +221,11 @@ class HitManager:
         self._next_id += 1
         self.records.append(rec)
         self.pending.append(rec)
+        if len(self.records) > MAX_HIT_RECORDS:
+            waiting = {id(r) for r in self.pending} | {id(f.record) for f in self.flights}
+            drop = next((i for i, r in enumerate(self.records) if id(r) not in waiting), None)
+            if drop is not None:
+                del self.records[drop]
         return rec
 
     def _link_geoms(self, body: int) -> np.ndarray:

@@ -309,6 +309,34 @@ def chain_links(link: str) -> list[str]:
     return out
 
 
+def chain_joint_ids(link: str) -> list[int]:
+    """IDs of the actuated joints between ``link`` and the root, nearest ``link`` first."""
+    out = []
+    for name in chain_links(link):
+        j = _BY_LINK.get(name)
+        if j is not None:
+            out.append(j.id)
+    return out
+
+
+#: The legs' joints (hip yaw to ankle roll, both sides): the stance legs of a standing robot.
+LEG_JOINT_IDS: frozenset[int] = frozenset(j.id for j in JOINTS if "_leg_" in j.name)
+
+
+def load_path_ids(link: str, standing: bool) -> frozenset[int]:
+    """Joints a force on ``link`` loads: its chain to the pelvis, plus both stance legs
+    when the robot stands free (``SimConfig(mounted=False)``); ValueError on unknown link."""
+    ids = frozenset(chain_joint_ids(link))
+    return ids | LEG_JOINT_IDS if standing else ids
+
+
+def proximal_joint_id(link: str) -> int | None:
+    """The joint nearest a contact on ``link`` (the one moving it, or the first actuated
+    joint towards the pelvis); None for the pelvis."""
+    ids = chain_joint_ids(link)
+    return ids[0] if ids else None
+
+
 # The pose the robot holds when idle (rad; joints not named are at 0): arms hanging slightly
 # away from the body, forearms forward, legs straight.
 DEFAULT_POSE: dict[str, float] = {

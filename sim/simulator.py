@@ -18,7 +18,8 @@ import numpy as np
 from . import motions as _motions
 from . import robot
 from .config import SimConfig
-from .mallet import HitManager, HitMode, HitRecord, Intensity
+from .hitspec import DEFAULT_INTENSITY, HitMode, HitSpec, Intensity
+from .mallet import HitManager, HitRecord
 from .model import build_model
 from .sensors import SensorModel
 
@@ -217,7 +218,7 @@ class Simulator:
     def hit(
         self,
         link: str,
-        intensity: Intensity | None = "hard",
+        intensity: Intensity | None = DEFAULT_INTENSITY,
         speed: float | None = None,
         impulse: float | None = None,
         point=None,
@@ -249,6 +250,15 @@ class Simulator:
             duration=duration,
         )
         return rec.hit_id
+
+    def launch(self, spec: HitSpec) -> int:
+        """Queue the hit `spec` (see `Simulator.hit`); returns its ``hit_id``."""
+        return self.hit(**spec.sim_kwargs())
+
+    @property
+    def pending_hits(self) -> int:
+        """Hits waiting for their launch time or a free mallet."""
+        return len(self._hits.pending)
 
     @property
     def hits(self) -> list[HitRecord]:

@@ -278,15 +278,14 @@ def test_motion_and_targets(api):
         assert api.put("/api/config", json={"policy": "hold"}).status_code == 200
 
 
-def test_recording_endpoints_say_not_yet(api):
-    for method, path in [
-        ("POST", "/api/recording/start"),
-        ("POST", "/api/recording/stop"),
-        ("GET", "/api/recordings"),
-        ("GET", "/api/recordings/x.mcap"),
-    ]:
-        r = api.request(method, path)
-        assert r.status_code == 501 and "not available" in r.json()["detail"]
+def test_recording_endpoints_exist(api):
+    # Not recording here (no --record): a stop is refused; recording itself is tested in
+    # tests/test_recordings_api.py (it writes files, this shared server must not).
+    assert api.get("/api/recording").json()["active"] is False
+    r = api.post("/api/recording/stop")
+    assert r.status_code == 409 and "not recording" in r.json()["detail"]
+    assert isinstance(api.get("/api/recordings").json(), list)
+    assert api.get("/api/recordings/no-such-file.mcap").status_code == 404
 
 
 def test_openapi_lists_the_interface(api):

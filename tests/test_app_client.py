@@ -13,6 +13,7 @@ from app.api.deps import get_settings
 from app.replay import ArraySource
 from app.session import Session
 from app.settings import AppSettings
+from app.testing import LOOPBACK
 from app.sources import SimSource
 from web.protocol import ViewFrame
 
@@ -26,7 +27,7 @@ def session():
 @pytest.fixture
 def client(session):
     app = create_app(session)
-    with TestClient(app) as c:
+    with TestClient(app, base_url=LOOPBACK) as c:
         yield c
     app.dependency_overrides.clear()
 
@@ -64,7 +65,7 @@ def test_view_frame_fits_the_web_protocol(session):
 
 
 def test_stream_through_testclient(client):
-    with client.websocket_connect("/api/stream?every=3") as ws:
+    with client.websocket_connect("ws://127.0.0.1/api/stream?every=3") as ws:
         cycles = [json.loads(ws.receive_text())["cycle"] for _ in range(5)]
     assert all(c % 3 == 0 for c in cycles) and cycles == sorted(set(cycles))
 
@@ -73,7 +74,7 @@ def test_a_closed_session_answers_503(session):
     s = Session(AppSettings(fast=True))
     s.start()
     s.close()
-    with TestClient(create_app(s)) as c:
+    with TestClient(create_app(s), base_url=LOOPBACK) as c:
         r = c.put("/api/config", json={"n_sigmas": 2.0})
         assert r.status_code == 503 and "not running" in r.json()["detail"]
         assert c.get("/api/health").json()["status"] == "stopped"
@@ -95,7 +96,7 @@ def replay():
         loop=True,
         **stack,
     )
-    with Session(AppSettings(fast=True), source=src) as s, TestClient(create_app(s)) as c:
+    with Session(AppSettings(fast=True), source=src) as s, TestClient(create_app(s), base_url=LOOPBACK) as c:
         yield c
 
 

@@ -14,7 +14,7 @@ from app.reaction import CHAINS, Reaction, chain_of
 from app.settings import AppSettings, load_settings
 from app.sinks import StreamHub
 from app.sources import JointSpec
-from app.validate import check_hit, check_planned, check_targets
+from app.validate import check_hit, check_planned, check_targets, hit_spec
 
 NAMES = ["r_arm_sh_p1", "r_arm_wr_p", "l_arm_sh_p1", "r_leg_kn_p", "l_leg_an_r", "head_y"]
 NAMES += ["torso_y"]
@@ -168,19 +168,10 @@ LINKS = ["r_arm_wr_p_link", "head_y_link"]
 
 
 def _hit(**kw):
-    args = dict(
-        link="r_arm_wr_p_link",
-        intensity=None,
-        speed=None,
-        impulse=None,
-        point=None,
-        direction=None,
-        at=None,
-        mode=None,
-        now=1.0,
-    )
-    args.update(kw)
-    return check_hit(LINKS, **args)
+    link = kw.pop("link", "r_arm_wr_p_link")
+    spec = hit_spec(link, **kw)
+    check_hit(spec, LINKS, now=1.0)
+    return spec
 
 
 @pytest.mark.parametrize(
@@ -204,8 +195,8 @@ def test_bad_hits_name_the_field(kw, field):
 
 
 def test_hit_defaults_to_medium_and_speed_overrides_intensity():
-    assert _hit()["intensity"] == "medium"
-    args = _hit(intensity="hard", speed=2.0)
+    assert _hit().intensity == "medium"
+    args = _hit(intensity="hard", speed=2.0).sim_kwargs()
     assert args["intensity"] is None and args["speed"] == 2.0
 
 
@@ -215,6 +206,8 @@ def test_targets_and_planned_checks():
         check_targets(JOINTS, {"head_y": 3.0})
     with pytest.raises(InvalidInput, match="neck"):
         check_targets(JOINTS, {"neck": 0.0})
+    with pytest.raises(InvalidInput, match=r"targets\.head_y.*number"):
+        check_targets(JOINTS, {"head_y": "0.5"})
     assert check_planned(JOINTS, [13, 28], 2.0) == [13, 28]
     with pytest.raises(InvalidInput, match=r"joints\[1\].*99"):
         check_planned(JOINTS, [13, 99], 2.0)
@@ -228,8 +221,7 @@ def test_targets_and_planned_checks():
 @pytest.mark.parametrize(
     ("argv", "needle"),
     [
-        (["evaluate", "x.mcap"], "not available yet"),
-        (["serve", "--replay", "x.mcap"], "--replay is not available yet"),
+        (["serve", "--replay", "x.mcap"], "x.mcap: no such file"),
         (["serve", "--record"], "--record is not available yet"),
         (["serve", "--port", "99999"], "port"),
         (["serve", "--policy", "freeze"], "policy"),

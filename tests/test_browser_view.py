@@ -205,7 +205,7 @@ def test_unlock_then_click_hits_the_link_and_it_turns_red(page, api):
     wait_for(lambda: page.get_by_text("Unlocked").first.is_visible(), timeout=20)
     dismiss_notifications(page)
     # Software WebGL takes seconds per screenshot: keep the marks until cleared so a
-    # screenshot can see them (the default is a 1.5 s hold, too short to catch here).
+    # screenshot can see them (the default 3 s hold can be too short to catch here).
     marks = page.get_by_label("keep collision marks")
     wait_for(lambda: marks.is_enabled(), timeout=20)
     marks.check()
@@ -253,8 +253,8 @@ def test_unlock_then_click_hits_the_link_and_it_turns_red(page, api):
 
 def test_settings_change_in_the_panel_reaches_the_detector(page, api):
     assert api.get("/api/config").json()["window"] != 30
-    page.get_by_role("tab", name="Detector").click()
-    field = page.get_by_label("window", exact=True)
+    page.get_by_role("tab", name="Settings").click()
+    field = page.get_by_label("threshold window m (samples)", exact=True)
     field.fill("30")
     field.press("Tab")
     try:
@@ -269,7 +269,7 @@ def test_settings_change_in_the_panel_reaches_the_detector(page, api):
 
 def test_a_refused_setting_is_shown_and_changes_nothing(page, api):
     before = api.get("/api/config").json()
-    field = page.get_by_label("hampel_window", exact=True)
+    field = page.get_by_label("Hampel window Ws (samples)", exact=True)
     field.fill("8")  # must be odd
     field.press("Tab")
     wait_for(lambda: page.get_by_text("refused").first.is_visible(), timeout=20, what="the refusal")

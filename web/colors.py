@@ -6,18 +6,39 @@ from typing import Literal
 
 import numpy as np
 
-LinkState = Literal["normal", "condition", "collision", "planned", "fault"]
+LinkState = Literal["normal", "held", "condition", "planned", "planned_hit", "collision", "fault"]
 
 # Index order of the state codes below; higher code wins where several apply.
-STATES: tuple[LinkState, ...] = ("normal", "condition", "planned", "collision", "fault")
+STATES: tuple[LinkState, ...] = (
+    "normal",
+    "held",
+    "condition",
+    "planned",
+    "planned_hit",
+    "collision",
+    "fault",
+)
 PALETTE: dict[LinkState, tuple[int, int, int]] = {
     "normal": (175, 182, 194),
+    "held": (236, 168, 176),  # a red tint: the reaction holds this chain
     "condition": (245, 170, 40),
-    "planned": (60, 130, 235),
+    "planned": (120, 200, 215),  # declared expected contact: pale teal, never red
+    "planned_hit": (0, 150, 170),  # a flag inside a declared contact: deep teal
     "collision": (220, 0, 0),
     "fault": (200, 40, 220),
 }
+#: What each colour means, for the always-visible legend (same order as STATES).
+MEANING: dict[LinkState, str] = {
+    "normal": "normal",
+    "held": "held by the reaction (stop or hold)",
+    "condition": "a condition (C1-C3) violated now",
+    "planned": "planned contact declared",
+    "planned_hit": "planned contact felt",
+    "collision": "unplanned collision",
+    "fault": "sensor fault (non-finite input)",
+}
 MALLET_COLOR = (120, 80, 40)
+IMPACT_COLOR = (255, 120, 0)
 
 
 class LinkColorer:
@@ -51,20 +72,25 @@ class LinkColorer:
         collision: np.ndarray,
         planned: np.ndarray,
         fault: np.ndarray,
+        held: np.ndarray | None = None,
     ) -> np.ndarray:
         """(n_links,) int codes into `STATES` for per-joint (n, 3)/(n,) flags of
-        the newest cycle, plus collisions `note`d within the last `hold` s."""
+        the newest cycle (`held` (n,) bool: joints the reaction holds), plus
+        collisions `note`d within the last `hold` s."""
         jl = self._joint_link
         code = np.zeros(self._n, dtype=int)
-        self.note(now, np.asarray(collision, bool) & ~np.asarray(planned, bool))
-        held = (now - self._last_hit) <= self._hold
+        collision, planned = np.asarray(collision, bool), np.asarray(planned, bool)
+        self.note(now, collision & ~planned)
+        recent = (now - self._last_hit) <= self._hold
         if self.sticky:
-            held |= np.isfinite(self._last_hit)
+            recent |= np.isfinite(self._last_hit)
         # np.maximum.at: several joints may move the same link.
-        np.maximum.at(code, jl, np.where(np.asarray(conditions, bool).any(axis=1), 1, 0))
-        np.maximum.at(code, jl, np.where(np.asarray(planned, bool), 2, 0))
-        code[held] = np.maximum(code[held], 3)
-        np.maximum.at(code, jl, np.where(np.asarray(fault, bool), 4, 0))
+        if held is not None:
+            np.maximum.at(code, jl, np.where(np.asarray(held, bool), 1, 0))
+        np.maximum.at(code, jl, np.where(np.asarray(conditions, bool).any(axis=1), 2, 0))
+        np.maximum.at(code, jl, np.where(planned, np.where(collision, 4, 3), 0))
+        code[recent] = np.maximum(code[recent], 5)
+        np.maximum.at(code, jl, np.where(np.asarray(fault, bool), 6, 0))
         return code
 
     def reset(self) -> None:
@@ -73,6 +99,11 @@ class LinkColorer:
 
 def color_of(code: int) -> tuple[int, int, int]:
     return PALETTE[STATES[code]]
+
+
+def hex_of(state: LinkState) -> str:
+    r, g, b = PALETTE[state]
+    return f"#{r:02x}{g:02x}{b:02x}"
 
 
 class EventWatcher:

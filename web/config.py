@@ -20,9 +20,12 @@ class ViewerConfig:
     pose_hz: float = 30.0
     panel_hz: float = 3.0  # joint table, event log, banner, health
     plot_hz: float = 5.0  # uplot refresh (each update resends the arrays)
-    plot_points: int = 300  # ring buffer length per signal
-    collision_hold: float = 1.5  # s (wall clock) a collided link stays marked
+    plot_points: int = 300  # points per plotted series (decimated from the history)
+    plot_history: int = 8000  # frames kept for the plots (64 s at 125 Hz)
+    collision_hold: float = 3.0  # s (wall clock) a collided link stays marked
+    impact_hold: float = 1.5  # s (wall clock) an impact marker stays after contact
     label: str = "jointguard"
+    allow_hosts: tuple[str, ...] = ()  # page origins accepted besides loopback and `host`
 
     def __post_init__(self) -> None:
         if not 1.0 <= self.pose_hz <= 120.0:
@@ -31,6 +34,10 @@ class ViewerConfig:
             raise ValueError("panel_hz and plot_hz must be > 0")
         if self.plot_points < 10:
             raise ValueError(f"plot_points must be >= 10, got {self.plot_points}")
+        if not 100 <= self.plot_history <= 100_000:
+            raise ValueError(f"plot_history must be within 100..100000, got {self.plot_history}")
+        if self.impact_hold < 0:
+            raise ValueError(f"impact_hold must be >= 0, got {self.impact_hold}")
         if self.collision_hold < 0:
             raise ValueError(f"collision_hold must be >= 0, got {self.collision_hold}")
         if not 0 <= self.port <= 65535:

@@ -65,6 +65,15 @@ class ViewFrame:
     # the one running now. Empty/None: the view offers idle/head_sweep/wave.
     motions: Sequence[str] = ()
     motion: str | None = None
+    # What the reaction holds and why (`app.reaction.Reaction.status()`): `latched`,
+    # `stop` ({t, joints: names} or None), `held` (names), `chains` (held chain →
+    # {since, flagged}), `last_cleared`. Empty: the view knows only `held`/`stop_latched`.
+    reaction: Mapping[str, Any] = field(default_factory=dict)
+    # A replay: the flags the recording's own detector raised this cycle, (n,) bool, shown
+    # beside the new ones (None: live, or a recording without flags); `t_recording` s of the
+    # recording's clock.
+    recorded_collision: np.ndarray | None = None
+    t_recording: float | None = None
 
 
 class MonitorBackend(Protocol):
@@ -102,3 +111,29 @@ class MonitorBackend(Protocol):
     def declare_planned(self, joint_ids: Sequence[int], duration: float) -> None: ...
 
     def clear_stop(self) -> None: ...
+
+    # A replay's transport. Optional: a backend without them (or a live source) has no
+    # timeline; `replay_status` raises ValueError when the source is not a replay.
+    # Recording (optional: a backend without them shows no recording controls).
+    def recording_status(self) -> Mapping[str, Any]:
+        """`GET /api/recording`: active, file, duration (s), bytes, dropped, complete."""
+
+    def start_recording(self) -> Mapping[str, Any]:
+        """Start a new recording; ValueError when one is running."""
+
+    def stop_recording(self) -> Mapping[str, Any]:
+        """Stop the recording and finish its file; ValueError when none is running."""
+
+    def replay_status(self) -> Mapping[str, Any]:
+        """`GET /api/replay`: position, start, end, duration, speed, playing, loop, file,
+        hits (markers: hit_id, link, t)."""
+
+    def replay_control(
+        self,
+        action: str,
+        *,
+        t: float | None = None,
+        speed: float | str | None = None,
+        loop: bool | None = None,
+    ) -> Mapping[str, Any]:
+        """`action` "play", "pause", "step", "seek" (to `t`, s) or "set" (speed/loop only)."""

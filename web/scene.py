@@ -16,7 +16,7 @@ import numpy as np
 import trimesh
 import viser
 
-from .colors import MALLET_COLOR, PALETTE, STATES, color_of
+from .colors import IMPACT_COLOR, MALLET_COLOR, PALETTE, STATES, color_of
 
 MALLET = "mallet"  # free mallet bodies are named mallet, mallet_1, ...
 _G = mujoco.mjtGeom
@@ -32,8 +32,23 @@ class Pick:
     direction: tuple[float, float, float]
 
 
-def _geom_handle(scene: viser.SceneApi, name: str, m: mujoco.MjModel, g: int):
-    """A viser primitive for geom `g`, posed in its body frame (None if not drawable)."""
+_SPHERE = trimesh.creation.icosphere(subdivisions=3)
+ROUNDNESS = 0.3  # superellipsoid exponent of the link shapes: 0 box, 1 ellipsoid
+HEADS = ("head_p_link",)  # drawn as an ellipsoid with a visor, so the head reads as one
+
+
+def rounded_box(half: np.ndarray, roundness: float = ROUNDNESS) -> trimesh.Trimesh:
+    """A box with rounded edges and corners filling half-sizes `half` (3,) m: a
+    superellipsoid, each unit-sphere vertex mapped by sign(u)·|u|^roundness."""
+    u = np.asarray(_SPHERE.vertices)
+    v = np.sign(u) * np.abs(u) ** roundness * np.asarray(half, float)
+    return trimesh.Trimesh(v, _SPHERE.faces, process=False)
+
+
+def _geom_handle(scene: viser.SceneApi, name: str, m: mujoco.MjModel, g: int, robot: bool):
+    """A viser primitive for geom `g`, posed in its body frame (None if not drawable).
+    Robot boxes are drawn rounded along their real dimensions (the collision model
+    stays the box)."""
     kind, size = int(m.geom_type[g]), m.geom_size[g]
     # No shadows: they multiply render passes, and software WebGL crawls with them.
     pose = {
@@ -43,6 +58,17 @@ def _geom_handle(scene: viser.SceneApi, name: str, m: mujoco.MjModel, g: int):
         "receive_shadow": False,
     }
     color = PALETTE["normal"]
+    if kind == _G.mjGEOM_BOX and robot:
+        is_head = m.body(int(m.geom_bodyid[g])).name in HEADS
+        mesh = rounded_box(size, 1.0 if is_head else ROUNDNESS)
+        return scene.add_mesh_simple(
+            name,
+            np.asarray(mesh.vertices, np.float32),
+            np.asarray(mesh.faces, np.uint32),
+            color=color,
+            flat_shading=False,
+            **pose,
+        )
     if kind == _G.mjGEOM_BOX:
         return scene.add_box(name, color=color, dimensions=tuple(2 * size), **pose)
     if kind == _G.mjGEOM_SPHERE:
@@ -71,6 +97,14 @@ def _geom_handle(scene: viser.SceneApi, name: str, m: mujoco.MjModel, g: int):
         flat_shading=kind != _G.mjGEOM_CAPSULE,
         **pose,
     )
+
+
+def _park_of(body: str) -> np.ndarray:
+    """World position (m) where mallet body `body` ("mallet", "mallet_1", ...) parks."""
+    from sim.model import park_position
+
+    tail = body[len(MALLET) :].lstrip("_")
+    return park_position(int(tail) if tail.isdigit() else 0)
 
 
 class RobotScene:
@@ -116,7 +150,9 @@ class RobotScene:
             b = int(model.geom_bodyid[g])
             if b == 0 or model.geom_rgba[g][3] == 0:
                 continue
-            h = _geom_handle(server.scene, f"/robot/{names[b]}/g{g}", model, g)
+            h = _geom_handle(
+                server.scene, f"/robot/{names[b]}/g{g}", model, g, b not in self._mallets
+            )
             if h is None:
                 continue
             if b in self._mallets:
@@ -124,6 +160,73 @@ class RobotScene:
             else:
                 h.on_click(lambda ev, _b=names[b]: on_click(ev, _b))
             self._geoms[b].append(h)
+
+        self._add_visors(server, model)
+        # Parked mallets wait 4 m behind the robot: hidden there, shown in flight.
+        self._park = {b: _park_of(names[b]) for b in self._mallets}
+        self._mallet_shown = {b: True for b in self._mallets}
+        self._server = server
+        self._impacts: dict[int, tuple[float, list]] = {}  # hit_id → (wall time, handles)
+
+    def _add_visors(self, server: viser.ViserServer, m: mujoco.MjModel) -> None:
+        """A dark visor on the front (+x) of each head geom: the face, seen from afar."""
+        for g in range(m.ngeom):
+            b = int(m.geom_bodyid[g])
+            if m.body(b).name not in HEADS or int(m.geom_type[g]) != _G.mjGEOM_BOX:
+                continue
+            sx, sy, sz = (float(v) for v in m.geom_size[g])
+            if sx * sy * sz < 1e-5:  # the neck plate, not the head
+                continue
+            visor = rounded_box(np.array([0.01, 0.75 * sy, 0.3 * sz]), 0.5)
+            pos = np.asarray(m.geom_pos[g]) + np.array([0.92 * sx, 0.0, 0.15 * sz])
+            server.scene.add_mesh_simple(
+                f"/robot/{m.body(b).name}/visor{g}",
+                np.asarray(visor.vertices, np.float32),
+                np.asarray(visor.faces, np.uint32),
+                color=(40, 45, 60),
+                flat_shading=False,
+                position=tuple(pos),
+                cast_shadow=False,
+                receive_shadow=False,
+            )
+
+    def show_impacts(self, hits: Sequence[dict], now: float, hold: float) -> None:
+        """An orange sphere at each new hit's contact point, sized by its peak force, and
+        the mallet's approach path, kept `hold` s of wall time `now` after contact ended."""
+        for h in list(hits)[-10:]:
+            hid = h.get("hit_id")
+            if hid in self._impacts or h.get("t_end") is None or not h.get("point"):
+                continue
+            p = np.asarray(h["point"], float)
+            d = np.asarray(h.get("direction") or (1.0, 0.0, 0.0), float)
+            d = d / (np.linalg.norm(d) or 1.0)
+            force = float(h.get("peak_force") or 0.0)
+            radius = float(np.clip(0.012 + 0.0025 * np.sqrt(force), 0.015, 0.08))
+            sc = self._server.scene
+            ball = sc.add_icosphere(
+                f"/impacts/{hid}/point",
+                radius=radius,
+                color=IMPACT_COLOR,
+                position=tuple(p),
+                cast_shadow=False,
+                receive_shadow=False,
+            )
+            path = sc.add_line_segments(
+                f"/impacts/{hid}/path",
+                points=np.array([[p - 0.45 * d, p]], np.float32),
+                colors=np.array(MALLET_COLOR, np.uint8),
+                thickness=0.008,
+            )
+            self._impacts[hid] = (now, [ball, path])
+        for hid, (t0, handles) in list(self._impacts.items()):
+            if now - t0 > hold and handles:
+                for x in handles:
+                    x.remove()
+                self._impacts[hid] = (t0, [])  # remembered: never drawn twice
+        if len(self._impacts) > 500:
+            for hid in list(self._impacts)[:250]:
+                if not self._impacts[hid][1]:
+                    del self._impacts[hid]
 
     def link_index(self, links: Sequence[str]) -> np.ndarray:
         """(nbody,) index into `links` colouring each body (-1: none, e.g. mallet).
@@ -159,6 +262,11 @@ class RobotScene:
             f = self._frames[b]
             f.position = xpos[b]
             f.wxyz = xquat[b]
+            if b in self._park:
+                shown = bool(np.linalg.norm(xpos[b] - self._park[b]) > 0.3)
+                if shown != self._mallet_shown[b]:
+                    self._mallet_shown[b] = shown
+                    f.visible = shown
         self._sent_pos[moved] = xpos[moved]
         self._sent_quat[moved] = xquat[moved]
 

@@ -7,13 +7,20 @@ from collections.abc import Sequence
 import viser
 
 from .config import ViewerConfig
-from .panels.tables import banner, event_log, health_text, joint_table, marks_text
+from .panels.events import FILTERS, event_table
+from .panels.recording import RecordingIndicator
+from .panels.status import banner_html, health_html, legend_html
+from .panels.tables import banner, joint_table, marks_text
 from .plots import JointPlots, SignalBuffer
 from .protocol import JointMeta, ViewFrame
 
+HISTORIES = ("10", "30", "60")  # s of plot history to choose from
+EVENT_SPAN = (-1.0, 3.0)  # s around an event's start shown by "plot event"
+
 
 class SharedPanels:
-    """Status banner, loop health, joint table, plots and event log.
+    """Stop/hold banner and colour legend (over the view), status, loop health, joint
+    table, plots and event log.
 
     Also owns the containers the per-client controls are nested in
     (`status`, `access_folder`, `control_tab`, `settings_tab`). Content is
@@ -22,28 +29,51 @@ class SharedPanels:
 
     def __init__(self, gui: viser.GuiApi, joints: Sequence[JointMeta], cfg: ViewerConfig) -> None:
         self._joints = list(joints)
+        self._cfg = cfg
+        # position:fixed HTML: drawn across / over the 3D view, not inside the panel.
+        self._banner_over = gui.add_html("")
+        self._legend = gui.add_html(legend_html())
         self.status = gui.add_folder("Status")
         with self.status:
             self._banner = gui.add_markdown(banner(None))
+            self._health = gui.add_html(health_html({}))
             self._marks = gui.add_markdown(marks_text((), ()))
-            self._health = gui.add_markdown(health_text({}))
+        self.recording_folder = gui.add_folder("Recording")  # + per-client buttons (viewer)
+        with self.recording_folder:
+            self.recording = RecordingIndicator(gui)
         self.access_folder = gui.add_folder("Operator access", visible=cfg.token is not None)
         tabs = gui.add_tab_group()
         self.control_tab = tabs.add_tab("Control")
-        self.settings_tab = tabs.add_tab("Detector")
+        self.settings_tab = tabs.add_tab("Settings")
         joints_tab = tabs.add_tab("Joints")
         plots_tab = tabs.add_tab("Plots")
         events_tab = tabs.add_tab("Events")
         with joints_tab:
             self._table = gui.add_html("")
         with events_tab:
-            self._events = gui.add_html(event_log((), ()))
+            self._filter = gui.add_dropdown("show", FILTERS, initial_value="all")
+            self._events = gui.add_html(event_table((), (), self._joints))
         with plots_tab:
-            labels = tuple(f"{j.id} {j.name}" for j in self._joints)
+            labels = self._labels = tuple(f"{j.id} {j.name}" for j in self._joints)
             self._select = gui.add_dropdown("joint", labels, initial_value=labels[0])
-            self._plots = JointPlots(gui)
-        self.buffer = SignalBuffer(cfg.plot_points, len(self._joints))
+            self._pin = gui.add_checkbox(
+                "pin this joint", False, hint="unpinned: the plots follow the newest flag"
+            )
+            self._history = gui.add_dropdown("history (s)", HISTORIES, initial_value="30")
+            self._freeze = gui.add_checkbox("freeze", False, hint="stop scrolling to read")
+            self._event_no = gui.add_number("event #", 1, min=1, step=1)
+            go = gui.add_button("Plot this event", hint="freezes the plots around it")
+            live = gui.add_button("Back to live")
+            self._plot_note = gui.add_markdown("")
+            self._plots = JointPlots(gui, cfg.plot_points)
+        go.on_click(lambda _: self.jump_to_event(int(self._event_no.value)))
+        live.on_click(lambda _: self._go_live())
+        self.buffer = SignalBuffer(cfg.plot_history, len(self._joints))
         self._last: dict[str, str] = {}
+        self._followed: object = None  # event id the plot joint last followed
+        self._span: tuple[float, float] | None = None  # frozen window (s), None: live
+        self._span_tag = ""
+        self._frame: ViewFrame | None = None
 
     def _set(self, key: str, handle, text: str) -> None:
         if self._last.get(key) != text:
@@ -52,18 +82,74 @@ class SharedPanels:
 
     def update(self, f: ViewFrame) -> None:
         """Refresh the text panels from the newest frame."""
+        self._frame = f
+        self._set("over", self._banner_over, banner_html(f, self._joints))
         self._set("banner", self._banner, banner(f))
-        self._set("health", self._health, health_text(f.health))
+        self._set("health", self._health, health_html(f.health))
+        self.recording.update(f.health.get("recording"))
         self._set("table", self._table, joint_table(self._joints, f))
-        self._set("events", self._events, event_log(f.events, f.hits))
+        which = str(self._filter.value)
+        self._set("events", self._events, event_table(f.events, f.hits, self._joints, which))
+        self._follow(f)
+
+    def _follow(self, f: ViewFrame) -> None:
+        """Point the plots at the first joint of the newest unplanned event (unless pinned)."""
+        if self._pin.value:
+            return
+        for ev in reversed(list(f.events)[-5:]):
+            if ev.get("planned") or not ev.get("joints"):
+                continue
+            if ev.get("event_id") != self._followed:
+                self._followed = ev.get("event_id")
+                self._select_id(ev["joints"][0].get("id"))
+            return
+
+    def _select_id(self, joint_id: object) -> None:
+        for label, j in zip(self._labels, self._joints):
+            if j.id == joint_id:
+                self._select.value = label
+                return
+
+    def jump_to_event(self, event_id: int) -> None:
+        """Freeze the plots around event `event_id`, on its first joint. ValueError if it
+        is not in the log or older than the plots' history."""
+        f = self._frame
+        ev = next((e for e in (f.events if f else ()) if e.get("event_id") == event_id), None)
+        if ev is None:
+            self._plot_note.content = f"*event #{event_id} is not in the log*"
+            return
+        t0 = float(ev.get("t_start") or 0.0)
+        if ev.get("joints"):
+            self._pin.value = True  # the viewer asked for this joint: keep it
+            self._select_id(ev["joints"][0].get("id"))
+        self._span = (t0 + EVENT_SPAN[0], t0 + EVENT_SPAN[1])
+        self._span_tag = f" · event #{event_id}"
+        self._freeze.value = True
+        self._plot_note.content = (
+            f"**Frozen on event #{event_id}** (t = {t0:.2f} s); *Back to live* to scroll again."
+        )
+        self.update_plots(force=True)
+
+    def _go_live(self) -> None:
+        self._span, self._span_tag = None, ""
+        self._freeze.value = False
+        self._plot_note.content = ""
 
     def show_marks(self, links: Sequence[str], codes) -> None:
         """List the links drawn in a state other than normal (codes into colors.STATES)."""
         self._set("marks", self._marks, marks_text(links, codes))
 
     def selected_joint(self) -> int:
-        labels = [f"{j.id} {j.name}" for j in self._joints]
-        return labels.index(self._select.value)
+        return self._labels.index(self._select.value)
 
-    def update_plots(self) -> None:
-        self._plots.update(self.buffer, self.selected_joint())
+    def update_plots(self, force: bool = False) -> None:
+        if self._freeze.value and not force:
+            return
+        if self._span is not None:
+            t0, t1 = self._span
+        else:
+            t1 = self.buffer.t_last
+            if t1 is None:
+                return
+            t0 = t1 - float(self._history.value)
+        self._plots.update(self.buffer, self.selected_joint(), t0, t1, self._span_tag)

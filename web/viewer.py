@@ -14,8 +14,12 @@ from .auth import Access
 from .camera import CameraPose, default_camera
 from .colors import EventWatcher, LinkColorer
 from .config import ViewerConfig
+from .origin import refuse_foreign_origins
 from .panels.common import Guard, notify
-from .panels.controls import DEFAULT_MOTIONS, ControlPanel
+from .panels.controls import DEFAULT_MOTIONS, POLICIES, ControlPanel
+from .panels.events import EventLogWindow
+from .panels.recording import RecordingControls
+from .panels.replay import ReplayPanel
 from .panels.settings import SettingsPanel
 from .protocol import MonitorBackend, ViewFrame
 from .scene import RobotScene
@@ -30,6 +34,7 @@ class _Client:
     controls: ControlPanel
     settings: SettingsPanel
     unlock: list  # token input widgets (empty without a token)
+    log: EventLogWindow | None = None  # the wide event log, while open
 
 
 class Viewer:
@@ -60,9 +65,10 @@ class Viewer:
             raise RuntimeError("Viewer already started")
         model = self._b.model
         joints = list(self._b.joints)
-        server = viser.ViserServer(
-            host=self.cfg.host, port=self.cfg.port, label=self.cfg.label, verbose=False
-        )
+        with refuse_foreign_origins(self.cfg.host, self.cfg.allow_hosts):
+            server = viser.ViserServer(
+                host=self.cfg.host, port=self.cfg.port, label=self.cfg.label, verbose=False
+            )
         self._server = server
         _refuse_share(server)
         server.gui.configure_theme(show_share_button=False, control_width="large", show_logo=False)
@@ -76,11 +82,14 @@ class Viewer:
         self._links = links
         self._body_link = self._scene.link_index(links)  # (nbody,) into links, -1 none
         joint_link = np.array([links.index(j.link) for j in joints])
+        self._joint_names = [j.name for j in joints]
         self._colorer = LinkColorer(joint_link, len(links), self.cfg.collision_hold)
         self._watcher = EventWatcher([j.id for j in joints])
         if first is not None:  # events before the view started are history, not news
             self._watcher.new_joints(first.events)
         self._shared = SharedPanels(server.gui, joints, self.cfg)
+        # The timeline, only while replaying a recording (None otherwise).
+        self._replay = ReplayPanel.maybe(server.gui, self._b, self._access, joints)
         server.on_client_connect(self._connect)
         server.on_client_disconnect(self._disconnect)
         self._thread = threading.Thread(target=self._run, name="jointguard-viewer", daemon=True)
@@ -158,6 +167,16 @@ class Viewer:
                 btn = client.gui.add_button("Unlock controls")
             unlock = [md, tok, btn]
             btn.on_click(lambda ev: self._unlock(client, tok.value))
+        policies = tuple(getattr(self._b, "policies", ()) or POLICIES)
+        log = EventLogWindow(client, self._b.joints, self._shared.jump_to_event)
+
+        def open_log() -> None:
+            fr = self._b.latest()
+            log.open(fr.events if fr else (), fr.hits if fr else ())
+
+        if hasattr(self._b, "start_recording"):
+            with self._shared.recording_folder:
+                RecordingControls(client.gui, guard, self._b)
         with self._shared.control_tab:
             controls = ControlPanel(
                 client.gui,
@@ -169,13 +188,17 @@ class Viewer:
                 self._shared.status,
                 _Marks(self),
                 current,
+                policies=policies,
+                open_log=open_log,
             )
         with self._shared.settings_tab:
-            settings = SettingsPanel(client.gui, guard, self._b, config, disabled=locked)
+            settings = SettingsPanel(
+                client.gui, guard, self._b, config, disabled=locked, policies=policies
+            )
         controls.set_disabled(locked)
         controls.show_stop(bool(f is not None and f.stop_latched))
         with self._clients_lock:
-            self._clients[client.client_id] = _Client(guard, controls, settings, unlock)
+            self._clients[client.client_id] = _Client(guard, controls, settings, unlock, log)
 
     def _unlock(self, client: viser.ClientHandle, token: str) -> None:
         if not self._access.try_unlock(client.client_id, token.strip()):
@@ -254,6 +277,9 @@ class Viewer:
                 if now >= next_panel:
                     next_panel = now + panel_dt
                     self._safe(self._shared.update, f)
+                    self._safe(self._refresh_logs, f)
+                    if self._replay is not None:
+                        self._safe(self._replay.update, f)
                     if f.stop_latched != last_stop:
                         last_stop = f.stop_latched
                         self._safe(self._show_stop, last_stop)
@@ -275,12 +301,20 @@ class Viewer:
         self._colorer.note(now, np.asarray(f.collision, bool) & ~np.asarray(f.planned, bool))
         self._colorer.note(now, np.asarray(self._watcher.new_joints(f.events), dtype=int))
 
+    def _refresh_logs(self, f: ViewFrame) -> None:
+        with self._clients_lock:
+            logs = [c.log for c in self._clients.values() if c.log is not None and c.log.is_open]
+        for log in logs:
+            log.refresh(f.events, f.hits)
+
     def _draw(self, f: ViewFrame, now: float) -> None:
-        codes = self._colorer.states(now, f.conditions, f.collision, f.planned, f.fault)
+        held = np.isin(self._joint_names, list(f.held)) if f.held else None
+        codes = self._colorer.states(now, f.conditions, f.collision, f.planned, f.fault, held)
         body_codes = np.where(self._body_link >= 0, codes[np.maximum(self._body_link, 0)], -1)
         with self.server.atomic():
             self._scene.set_qpos(f.qpos)
             self._scene.set_codes(body_codes)
+        self._scene.show_impacts(f.hits, now, self.cfg.impact_hold)
         self._shared.show_marks(self._links, codes)
 
     def _show_stop(self, latched: bool) -> None:

@@ -1,48 +1,164 @@
-"""Request and response bodies of the HTTP API (pydantic).
+"""Request and response bodies of the HTTP API (pydantic), the JSON edge of the typed core.
 
-Requests forbid unknown fields and non-finite numbers, so a typo is answered
-422 naming the field instead of being silently ignored.
+Requests are strict (no string or bool coercion), forbid unknown fields and
+non-finite numbers, and bound every size. The settings body is generated from
+`detector.DetectorConfig` (its fields, `Literal` options and docstring), so a
+detector option exists in the API the moment it exists in the detector. A hit
+body becomes a `sim.HitSpec`, the one typed hit of the product.
 """
 
 from __future__ import annotations
 
-from typing import Any, Literal
+import dataclasses
+import re
+import types
+import typing
+from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, create_model, model_validator
+
+from app.settings import Policy
+from app.validate import MAX_HOLD_TIME, MAX_PLANNED_DURATION, hit_spec
+from detector import DetectorConfig
+from sim import HitMode, HitSpec, Intensity
 
 __all__ = [
+    "ConfigResponse",
     "ConfigUpdate",
+    "ErrorResponse",
+    "EventResponse",
+    "HealthResponse",
+    "HitRecordResponse",
     "HitRequest",
     "HitResponse",
     "MotionRequest",
+    "MotionResponse",
     "PlannedRequest",
     "PlannedResponse",
+    "RobotResponse",
+    "StateResponse",
     "StopClearResponse",
 ]
 
-Vector3 = tuple[float, float, float]
+MAX_NAME = 64  # characters of a link, joint or motion name
+MAX_INT = 2**31  # no integer setting is near this; bounds what a client can make us parse
 
 
 class _Request(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
+
+
+class _Response(BaseModel):
+    # Responses may carry more than documented (sources add fields): keep them.
+    model_config = ConfigDict(extra="allow")
+
+
+def _json_type(tp: Any) -> Any:
+    """The JSON form of a `DetectorConfig` field type: tuples become bounded lists (JSON has
+    arrays; OpenAPI tools read lists), integers get bounds, the rest stays as it is."""
+    origin = typing.get_origin(tp)
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return Annotated[list[args[0]], Field(max_length=256)]  # type: ignore[valid-type]
+        return Annotated[list[args[0]], Field(min_length=len(args), max_length=len(args))]  # type: ignore[valid-type]
+    if origin in (Union, types.UnionType):
+        return Union[tuple(_json_type(a) for a in typing.get_args(tp))]  # noqa: UP007
+    if tp is int:
+        return Annotated[int, Field(ge=-MAX_INT, le=MAX_INT)]
+    return tp
+
+
+def _attribute_docs(cls: type) -> dict[str, str]:
+    """`name: text` entries of a Google-style `Attributes:` docstring section."""
+    doc = cls.__doc__ or ""
+    out: dict[str, str] = {}
+    section = doc.split("Attributes:", 1)[-1] if "Attributes:" in doc else ""
+    name = None
+    for line in section.splitlines():
+        m = re.match(r"^\s{4,8}(\w+): (.*)$", line)
+        if m:
+            name = m.group(1)
+            out[name] = m.group(2).strip()
+        elif name and line.strip():
+            out[name] += " " + line.strip()
+        elif not line.strip() and out:
+            name = None
+    return out
+
+
+_DET_FIELDS = dataclasses.fields(DetectorConfig)
+_DET_TYPES = typing.get_type_hints(DetectorConfig)
+_DET_DOCS = _attribute_docs(DetectorConfig)
+_REACTION_DOCS = {
+    "policy": "reaction to an unplanned collision: monitor (report), hold (the chain), stop",
+    "hold_time": "s a chain stays held after its last unplanned flag (policy hold)",
+}
+
+#: A partial `PUT /api/config` body: any detector setting (docs/spec/detector.md) and the
+#: reaction. `dt` is read-only: accepted only unchanged, so a GET body can be sent back.
+ConfigUpdate: type[_Request] = create_model(  # type: ignore[call-overload]
+    "ConfigUpdate",
+    __base__=_Request,
+    __doc__="A partial settings change; validated as a whole after merging.",
+    **{
+        f.name: (
+            _json_type(_DET_TYPES[f.name]) | None,
+            Field(None, description=_DET_DOCS.get(f.name)),
+        )
+        for f in _DET_FIELDS
+    },
+    policy=(Policy | None, Field(None, description=_REACTION_DOCS["policy"])),
+    hold_time=(
+        float | None,
+        Field(None, gt=0, le=MAX_HOLD_TIME, description=_REACTION_DOCS["hold_time"]),
+    ),
+)
+
+
+def config_changes(body: BaseModel) -> dict[str, Any]:
+    """The fields a `ConfigUpdate` actually sets (tuples as given)."""
+    return body.model_dump(exclude_unset=True)
+
+
+#: The settings in force (`GET /api/config`): every detector setting and the reaction.
+ConfigResponse: type[_Response] = create_model(  # type: ignore[call-overload]
+    "ConfigResponse",
+    __base__=_Response,
+    **{
+        f.name: (_json_type(_DET_TYPES[f.name]), Field(description=_DET_DOCS.get(f.name)))
+        for f in _DET_FIELDS
+    },
+    policy=(Policy, Field(description=_REACTION_DOCS["policy"])),
+    hold_time=(float, Field(description=_REACTION_DOCS["hold_time"])),
+)
+
+
+Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Name = Annotated[str, Field(min_length=1, max_length=MAX_NAME)]
 
 
 class HitRequest(_Request):
-    """A virtual mallet hit. `speed` (m/s) or `impulse` (N·s) override `intensity`."""
+    """A virtual mallet hit (the JSON form of `sim.HitSpec`). `speed` or `impulse` override
+    `intensity`."""
 
-    link: str = Field(description="the link (MuJoCo body) to hit, e.g. r_arm_wr_p_link")
-    intensity: Literal["light", "medium", "hard"] | None = None
+    link: Name = Field(description="the link (MuJoCo body) to hit, e.g. r_arm_wr_p_link")
+    intensity: Intensity | None = Field(None, description="preset strength (default medium)")
     speed: float | None = Field(None, gt=0, description="mallet speed at launch, m/s")
     impulse: float | None = Field(None, gt=0, description="impulse of the hit, N·s")
     point: Vector3 | None = Field(None, description="point on the link, world frame, m")
     direction: Vector3 | None = Field(None, description="direction of travel, world frame")
     at: float | None = Field(None, ge=0, description="session time of the launch, s (default now)")
-    mode: Literal["mallet", "pulse"] | None = Field(
+    mode: HitMode | None = Field(
         None, description="a physical mallet (default) or a repeatable force pulse"
     )
 
+    def to_spec(self) -> HitSpec:
+        d = self.model_dump()
+        return hit_spec(d.pop("link"), **d)
 
-class HitResponse(BaseModel):
+
+class HitResponse(_Response):
     hit_id: int
     t: float = Field(description="session time of the launch, s")
 
@@ -50,8 +166,10 @@ class HitResponse(BaseModel):
 class MotionRequest(_Request):
     """Either a motion preset by `name` or joint `targets` (name → rad)."""
 
-    name: str | None = None
-    targets: dict[str, float] | None = None
+    name: Name | None = None
+    targets: Annotated[dict[Name, float], Field(max_length=64)] | None = Field(
+        None, description="joint name → target position, rad"
+    )
 
     @model_validator(mode="after")
     def _one_of(self) -> MotionRequest:
@@ -60,35 +178,114 @@ class MotionRequest(_Request):
         return self
 
 
+class MotionResponse(_Response):
+    motion: str | None = None
+    targets: dict[str, float] | None = None
+
+
 class PlannedRequest(_Request):
-    joints: list[int] = Field(min_length=1, description="THORMANG3 joint IDs")
-    duration: float = Field(gt=0, description="s from now")
+    joints: list[Annotated[int, Field(ge=0, le=MAX_INT)]] = Field(
+        min_length=1, max_length=64, description="THORMANG3 joint IDs"
+    )
+    duration: float = Field(gt=0, le=MAX_PLANNED_DURATION, description="s from now")
 
 
-class PlannedResponse(BaseModel):
+class PlannedResponse(_Response):
     joints: list[int]
-    t_start: float
-    t_end: float
+    t_start: float = Field(description="session time, s")
+    t_end: float = Field(description="session time, s")
 
 
-class StopClearResponse(BaseModel):
+class StopClearResponse(_Response):
     cleared: bool = Field(description="a stop was latched and is now cleared")
-    t: float
+    t: float = Field(description="session time, s")
 
 
-class ConfigUpdate(_Request):
-    """A partial `PUT /api/config` body: detector settings (shared spec §2-3) and reaction."""
+class ErrorResponse(BaseModel):
+    detail: Any = Field(description="a message, or a list of {loc, msg, type} naming fields")
 
-    window: int | None = None
-    hampel_window: int | None = None
-    n_sigmas: float | None = None
-    fill: Literal["linear", "clip"] | None = None
-    update: Literal["block", "sliding"] | None = None
-    fusion: Literal["all", "any", "majority"] | None = None
-    scale: Vector3 | None = None
-    floor: Vector3 | None = None
-    policy: Literal["monitor", "hold", "stop"] | None = None
-    hold_time: float | None = Field(None, gt=0, description="s a chain stays held (policy hold)")
 
-    def changes(self) -> dict[str, Any]:
-        return self.model_dump(exclude_unset=True)
+class HealthResponse(_Response):
+    status: Literal["ok", "stopped"]
+    source: str = Field(description="sim, replay or robot")
+    t: float = Field(description="session time of the newest cycle, s")
+    cycle_hz: float = Field(description="control cycles per second (wall clock)")
+    compute_ms: dict[str, float] = Field(description="per-cycle compute, ms: median, p99, max")
+    overruns: int = Field(description="cycles that missed their deadline since start")
+    overruns_per_min: float
+    policy: Policy
+    stop_latched: bool
+    stream_clients: int
+    stream_dropped: int = Field(description="stream messages dropped for slow clients")
+    errors: int = Field(description="cycles that failed (the loop carried on)")
+
+
+class RobotJoint(_Response):
+    id: int
+    name: str
+    servo: str
+    link: str
+    chain: str
+    limits: dict[str, float] = Field(description="lower, upper (rad), velocity (rad/s)")
+
+
+class RobotResponse(_Response):
+    name: str
+    joints: list[RobotJoint]
+    links: list[str]
+    chains: dict[str, list[str]]
+    motions: list[str]
+
+
+class StateJoint(_Response):
+    id: int
+    name: str
+    position: float | None = Field(description="rad")
+    velocity: float | None = Field(description="rad/s")
+    torque: float | None = Field(description="N·m")
+    desired: float | None = Field(description="rad")
+    values: list[float | None] = Field(
+        description="position change (rad), tracking error (rad), torque slope (N·m/s)"
+    )
+    thresholds: list[float | None] = Field(description="MAM (rad), dP_max (rad), S_max (N·m/s)")
+    conditions: list[bool]
+    collision: bool
+    fault: bool
+    ranges: list[float | None] = Field(
+        description="max − min over the window: position (rad), velocity (rad/s), torque (N·m)"
+    )
+    excess_torque: float | None = Field(description="N·m")
+
+
+class StateResponse(_Response):
+    t: float = Field(description="session time, s")
+    cycle: int
+    ready: bool
+    collision: bool
+    collided: list[int] = Field(description="IDs of the joints flagged this cycle")
+    joints: list[StateJoint]
+
+
+class EventJointResponse(_Response):
+    id: int
+    t_first: float = Field(description="session time the joint was first flagged, s")
+    conditions: list[bool] = Field(description="condition bits at the first flag")
+    planned: bool
+
+
+class EventResponse(_Response):
+    event_id: int
+    t_start: float = Field(description="session time, s")
+    t_end: float | None = Field(description="session time, s; null while open")
+    open: bool
+    planned: bool
+    hit_id: int | None = Field(description="the matched hit, if any")
+    joints: list[EventJointResponse]
+
+
+class HitRecordResponse(_Response):
+    hit_id: int
+    link: str
+    t_contact: float | None = Field(description="first contact, session time, s")
+    peak_force: float = Field(description="N")
+    impulse: float = Field(description="N·s")

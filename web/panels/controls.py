@@ -4,18 +4,21 @@ planned contact, reaction policy, protective-stop clear."""
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, get_args
 
 import mujoco
 import numpy as np
 import viser
 
+from sim import Intensity
+from sim.config import MotionName
+
 from ..protocol import JointMeta, MonitorBackend
 from .common import Guard, from_user
 
-INTENSITIES = ("light", "medium", "hard")
-POLICIES = ("monitor", "hold", "stop")
-DEFAULT_MOTIONS = ("idle", "head_sweep", "wave")
+INTENSITIES: tuple[str, ...] = get_args(Intensity)  # the simulator's mallet presets
+POLICIES = ("monitor", "hold", "stop")  # fallback when the backend does not list its own
+DEFAULT_MOTIONS: tuple[str, ...] = get_args(MotionName)
 
 
 def parse_joints(text: str, joints: Sequence[JointMeta]) -> list[int]:
@@ -52,7 +55,7 @@ class ControlPanel:
 
     `status` is the (shared) container of the stop banner that receives the
     clear button; `marks` has `sticky`, `set_sticky(bool)` and `clear()` for the
-    view's collision marks."""
+    view's collision marks; `open_log()` opens the wide event log for this client."""
 
     def __init__(
         self,
@@ -65,18 +68,30 @@ class ControlPanel:
         status: Any,
         marks: Any,
         current_motion: str | None = None,
+        policies: Sequence[str] = POLICIES,
+        open_log: Any = None,
     ) -> None:
         self._guard, self._b = guard, backend
         joints = list(backend.joints)
         self._joints = joints
+        self._policies = tuple(policies)
+        self._policy_now = str(config.get("policy", "hold"))
         self.handles: list[Any] = []
         add = self.handles.append
 
-        with status:  # next to the stop banner
-            self.clear = gui.add_button("Clear protective stop", color="red", visible=False)
+        with status:  # next to the status lines, top of the panel
+            self.clear = gui.add_button(
+                "Clear protective stop",
+                color="red",
+                visible=False,
+                hint="the robot keeps its pose until you start a motion",
+            )
         self.clear.on_click(lambda ev: self._guard("Clear stop", self._b.clear_stop))
         add(self.clear)
 
+        if open_log is not None:
+            log_btn = gui.add_button("Open the event log (wide)", hint="filter, jump to event")
+            log_btn.on_click(lambda ev: open_log())
         gui.add_markdown("**Mallet**: click a link in the 3D view to hit it there.")
         self.intensity = gui.add_dropdown("hit intensity", INTENSITIES, initial_value="medium")
         add(self.intensity)
@@ -96,9 +111,9 @@ class ControlPanel:
         self.handles += [self.sticky, self.clear_marks]
 
         self.policy = gui.add_dropdown(
-            "reaction",
-            POLICIES,
-            initial_value=str(config.get("policy", "hold")),
+            "reaction policy",
+            self._policies,
+            initial_value=self._policy_now if self._policy_now in self._policies else None,
             hint="monitor: report only · hold: the hit chain holds · stop: all hold, latched",
         )
         self.policy.on_update(self._policy)
@@ -106,19 +121,20 @@ class ControlPanel:
 
         first = current_motion if current_motion in motions else motions[0]
         self.motion = gui.add_dropdown("motion", tuple(motions), initial_value=first)
-        self.motion.on_update(
-            lambda ev: (
-                from_user(ev)
-                and self._guard(
-                    f"Motion {ev.target.value}", lambda: self._b.set_motion(ev.target.value)
-                )
+        self.run_motion = gui.add_button("Run this motion", hint="refused while a stop is latched")
+        self.run_motion.on_click(
+            lambda ev: self._guard(
+                f"Motion {self.motion.value}", lambda: self._b.set_motion(str(self.motion.value))
             )
         )
-        add(self.motion)
+        self.handles += [self.motion, self.run_motion]
 
         with gui.add_folder("Planned contact", expand_by_default=False):
+            gui.add_markdown(
+                "Declare where contact is expected: it is reported (teal), never held."
+            )
             self.planned_joints = gui.add_text(
-                "joints", "1, 3, 5", hint="IDs or names, comma separated"
+                "joints (e.g. 13, r_arm_wr_p)", "", hint="IDs or names, comma separated"
             )
             self.planned_dur = gui.add_number("duration (s)", 2.0, min=0.1, step=0.1)
             self.planned_go = gui.add_button("Declare expected contact")
@@ -131,7 +147,9 @@ class ControlPanel:
         with gui.add_folder("Joint targets (teleoperation)", expand_by_default=False):
             for i, j in enumerate(joints):
                 lo, hi = (float(x) for x in limits[i])
-                s = gui.add_slider(f"{j.id} {j.name}", lo, hi, 0.01, float(np.clip(q0[i], lo, hi)))
+                s = gui.add_slider(
+                    f"{j.id} {j.name} (rad)", lo, hi, 0.01, float(np.clip(q0[i], lo, hi))
+                )
                 s.on_update(lambda ev, _n=j.name: self._target(ev, _n))
                 self.sliders.append(s)
         self.handles += self.sliders
@@ -139,7 +157,11 @@ class ControlPanel:
     def _policy(self, ev: viser.GuiEvent) -> None:
         if from_user(ev):
             v = ev.target.value
-            self._guard(f"Policy {v}", lambda: self._b.set_config({"policy": v}))
+            self._guard(
+                f"Policy {v}",
+                lambda: self._b.set_config({"policy": v}),
+                on_error=lambda: setattr(self.policy, "value", self._policy_now),
+            )
 
     def _target(self, ev: viser.GuiEvent, name: str) -> None:
         if from_user(ev):
@@ -157,8 +179,9 @@ class ControlPanel:
         self.clear.visible = latched
 
     def sync(self, config: Mapping[str, Any]) -> None:
-        if config.get("policy") in POLICIES:
-            self.policy.value = config["policy"]
+        if config.get("policy") in self._policies:
+            self._policy_now = str(config["policy"])
+            self.policy.value = self._policy_now
 
     def set_disabled(self, disabled: bool) -> None:
         for h in self.handles:

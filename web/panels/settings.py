@@ -1,48 +1,116 @@
-"""Detector settings, per client, applied live through `backend.set_config`."""
+"""Detector and reaction settings, per client, applied live through `backend.set_config`.
+
+The inputs follow `detector.DetectorConfig`'s fields and types (`dataclasses.fields`,
+`typing.get_type_hints`): a `Literal` field is a dropdown of its options, a number a
+number input, a 3-tuple one input per condition. `LABELS` gives known fields a human
+label, unit and hint; a field it does not know still appears, labelled from its name.
+The floor of the two position conditions is entered in encoder counts (rad beside it).
+"""
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import threading
-from collections.abc import Mapping
-from typing import Any
+import typing
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Literal, get_args, get_origin
 
 import viser
 
 from ..protocol import MonitorBackend
 from .common import Guard, from_user
 
-# Paper preset, used until the session reports its config.
-DEFAULTS: dict[str, Any] = {
-    "window": 20,
-    "hampel_window": 9,
-    "n_sigmas": 3.0,
-    "fill": "linear",
-    "update": "block",
-    "fusion": "all",
-    "scale": (1.0, 1.0, 1.0),
-    "floor": (0.0, 0.0, 0.0),
-}
-CHOICES = {
-    "fill": ("linear", "clip"),
-    "update": ("block", "sliding"),
-    "fusion": ("all", "any", "majority"),
-}
-HINTS = {
-    "window": "m, samples in the threshold window (Δt = m·dt)",
-    "hampel_window": "Ws, odd length of the Hampel filter's local window",
-    "n_sigmas": "outlier threshold in scaled MADs",
-    "fill": "outlier replacement",
-    "update": "block: thresholds every m cycles; sliding: every cycle",
-    "fusion": "how C1-C3 combine into the collision flag",
-    "scale": "threshold = max(scale · T_window, floor) per condition",
-    "floor": "lower bound of each threshold (rad, rad, N·m/s)",
-}
+CONDITIONS = ("C1 position change", "C2 tracking error", "C3 torque slope")
+READ_ONLY = ("dt",)
 DEBOUNCE_S = 0.5  # number inputs report every keystroke: apply once typing pauses
 
 
+@dataclass(frozen=True)
+class Label:
+    """How a setting reads in the panel: label, unit (per condition for 3-vectors), hint."""
+
+    label: str
+    unit: str | tuple[str, str, str] = ""
+    hint: str = ""
+    step: float | None = None
+
+
+LABELS: dict[str, Label] = {
+    "window": Label("threshold window m", "samples", "Δt = m·dt of history per threshold", 1),
+    "hampel_window": Label("Hampel window Ws", "samples", "odd; the outlier filter's span", 1),
+    "n_sigmas": Label("Hampel outlier limit", "× scaled MAD", "larger: fewer outliers", 0.1),
+    "fill": Label("outlier replacement", "", "linear: interpolate · clip: clamp"),
+    "update": Label("threshold update", "", "block: every m cycles · sliding: every cycle"),
+    "fusion": Label("condition fusion", "", "how C1-C3 give the collision flag"),
+    "scale": Label("threshold scale", ("×", "×", "×"), "threshold = scale · window value", 0.05),
+    "floor": Label("threshold floor", ("counts", "counts", "N·m/s"), "lower bound", 0.5),
+    "condition1": Label("C1 watches", "", "position (paper) · tracking: Δ(Pc − Pd)"),
+    "grace": Label("grace after a commanded change", "s", "0 = off (paper)", 0.01),
+    "grace_jerk": Label("commanded change", "rad/s²", "jump of commanded acceleration", 0.5),
+    "grace_scale": Label("thresholds in a grace", "×", "every joint, while any is in grace", 0.1),
+    "mode": Label("detection mode", "", "conditions (paper) · residual · either · both"),
+    "residual_gain": Label("residual observer gain K", "1/s", "bandwidth", 1),
+    "residual_margin": Label("residual margin", "× threshold", "flag iff |r| > margin·thr", 0.1),
+    "residual_median": Label("residual glitch median", "samples", "odd, 1 = off", 2),
+    "policy": Label("reaction policy", "", "monitor · hold the hit chain · stop everything"),
+    "hold_time": Label("hold time", "s", "a chain holds this long after its last flag", 0.1),
+}
+#: Choices that make (nearly) every joint flag: warn beside them.
+WARNINGS: dict[tuple[str, str], str] = {
+    ("fusion", "any"): "⚠ any one condition flags: the whole robot flags at rest (noise).",
+    ("mode", "residual"): "⚠ the paper's conditions are ignored in this mode.",
+}
+REACTION_TYPES: dict[str, Any] = {"hold_time": float}
+
+
+def _literal_args(tp: Any) -> tuple[str, ...] | None:
+    if get_origin(tp) is Literal:
+        return tuple(str(a) for a in get_args(tp))
+    return None
+
+
+def _kind(tp: Any) -> str:
+    """ "choice", "int", "float", "vector3", "bool" or "other" for a field's type."""
+    if _literal_args(tp):
+        return "choice"
+    if tp is bool:
+        return "bool"
+    if tp is int:
+        return "int"
+    if tp is float:
+        return "float"
+    if get_origin(tp) is tuple and len(get_args(tp)) == 3 and Ellipsis not in get_args(tp):
+        return "vector3"
+    return "other"
+
+
+def detector_fields() -> list[tuple[str, Any]]:
+    """(name, type) of every `DetectorConfig` field, in declaration order."""
+    from detector import DetectorConfig
+
+    hints = typing.get_type_hints(DetectorConfig)
+    return [(f.name, hints.get(f.name, f.type)) for f in dataclasses.fields(DetectorConfig)]
+
+
+def count_lsb() -> float:
+    """rad per count of the coarsest encoder (the floor's unit in this panel)."""
+    from sim.robot import SERVO_CLASSES
+
+    return max(s.position_lsb for s in SERVO_CLASSES.values())
+
+
+class _Setting:
+    """The widgets of one setting; `show(value)` displays an API value, `read()` returns one."""
+
+    def __init__(self, key: str, widgets: list, show: Callable, read: Callable) -> None:
+        self.key, self.widgets, self.show, self.read = key, widgets, show, read
+
+
 class SettingsPanel:
-    """Inputs for the detector's live settings. A change is applied after a
-    short pause; a refused one (ValueError) is shown and the input reverts."""
+    """Inputs for the live settings. A change is applied after a short pause; a refused
+    one (ValueError) is shown and every input reverts to the session's settings."""
 
     def __init__(
         self,
@@ -51,35 +119,113 @@ class SettingsPanel:
         backend: MonitorBackend,
         config: Mapping[str, Any],
         disabled: bool,
+        policies: Sequence[str] = ("monitor", "hold", "stop"),
     ) -> None:
-        self._guard, self._backend = guard, backend
-        self._config = {**DEFAULTS, **{k: v for k, v in config.items() if k in DEFAULTS}}
+        self._gui, self._guard, self._backend = gui, guard, backend
+        self._config: dict[str, Any] = dict(config)
         self._pending: dict[str, Any] = {}
         self._lock = threading.Lock()
         self._timer: threading.Timer | None = None
-        self.inputs: dict[str, Any] = {}
-        for key, value in self._config.items():
-            hint = HINTS[key]
-            if key in CHOICES:
-                h = gui.add_dropdown(key, CHOICES[key], initial_value=str(value), hint=hint)
-            elif key in ("window", "hampel_window"):
-                h = gui.add_number(key, int(value), min=1, step=1, hint=hint)
-            elif key == "n_sigmas":
-                h = gui.add_number(key, float(value), min=0.0, step=0.1, hint=hint)
-            else:
-                h = gui.add_vector3(key, tuple(float(x) for x in value), step=0.01, hint=hint)
-            h.disabled = disabled
-            h.on_update(lambda ev, _k=key: self._changed(ev, _k))
-            self.inputs[key] = h
+        self._lsb = count_lsb()
+        self.settings: dict[str, _Setting] = {}
+        self._warn: dict[str, Any] = {}
+        self._notes: dict[str, Any] = {}
+        fields = [(n, t) for n, t in detector_fields() if n not in READ_ONLY]
+        reaction = [("policy", Literal[tuple(policies)]), *REACTION_TYPES.items()]
+        with gui.add_folder("Detector"):
+            dt = config.get("dt")
+            if dt:
+                gui.add_markdown(f"control period dt = **{1000 * float(dt):.1f} ms** (fixed)")
+            for name, tp in fields:
+                self._add(name, tp)
+        with gui.add_folder("Reaction"):
+            for name, tp in reaction:
+                self._add(name, tp)
+        for s in self.settings.values():
+            for h in s.widgets:
+                h.disabled = disabled
+        self.sync(self._config, force=True)
 
+    # -- building ------------------------------------------------------------------------
+    def _add(self, key: str, tp: Any) -> None:
+        gui, kind = self._gui, _kind(tp)
+        lab = LABELS.get(key, Label(key.replace("_", " ")))
+        unit = lab.unit if isinstance(lab.unit, str) else ""
+        text = f"{lab.label} ({unit})" if unit else lab.label
+        hint = f"{lab.hint} [{key}]" if lab.hint else f"[{key}]"
+        if kind == "choice":
+            options = _literal_args(tp) or ()
+            h = gui.add_dropdown(text, options, initial_value=options[0], hint=hint)
+            h.on_update(lambda ev: self._changed(ev, key))
+            self._warn[key] = gui.add_html("", visible=False)
+            self.settings[key] = _Setting(
+                key, [h], lambda v: setattr(h, "value", str(v)), lambda: h.value
+            )
+        elif kind in ("int", "float"):
+            step = lab.step or (1 if kind == "int" else 0.1)
+            h = gui.add_number(text, 0, step=step, hint=hint)
+            h.on_update(lambda ev: self._changed(ev, key))
+            conv = (lambda v: int(v) if float(v).is_integer() else v) if kind == "int" else float
+            self.settings[key] = _Setting(
+                key, [h], lambda v: setattr(h, "value", v), lambda: conv(h.value)
+            )
+        elif kind == "bool":
+            h = gui.add_checkbox(text, False, hint=hint)
+            h.on_update(lambda ev: self._changed(ev, key))
+            self.settings[key] = _Setting(
+                key, [h], lambda v: setattr(h, "value", bool(v)), lambda: bool(h.value)
+            )
+        elif kind == "vector3":
+            self._add_vector(key, lab, hint)
+        else:  # per-joint vectors and the like: shown, set elsewhere (API, config file)
+            self._notes[key] = gui.add_markdown(f"{lab.label}: —")
+
+    def _add_vector(self, key: str, lab: Label, hint: str) -> None:
+        units = lab.unit if isinstance(lab.unit, tuple) else (lab.unit,) * 3
+        counts = key == "floor"  # C1/C2 floor entered in encoder counts
+        hs = []
+        for k, cond in enumerate(CONDITIONS):
+            u = units[k]
+            h = self._gui.add_number(
+                f"{lab.label} · {cond} ({u})" if u else f"{lab.label} · {cond}",
+                0.0,
+                min=0.0,
+                step=lab.step or 0.01,
+                hint=hint,
+            )
+            h.on_update(lambda ev: self._changed(ev, key))
+            hs.append(h)
+        note = self._gui.add_markdown("") if counts else None
+        lsb = self._lsb
+
+        def factor(k: int) -> float:
+            return lsb if counts and units[k] == "counts" else 1.0
+
+        def show(v: Sequence[float]) -> None:
+            for k, h in enumerate(hs):
+                h.value = round(float(v[k]) / factor(k), 4)
+            if note is not None:
+                rad = [float(v[k]) for k in range(2)]
+                note.content = (
+                    f"floor = {1e6 * rad[0]:.1f} µrad (C1), {1e6 * rad[1]:.1f} µrad (C2); "
+                    f"1 count = {1e6 * lsb:.2f} µrad (coarsest encoder)"
+                )
+
+        def read() -> list[float]:
+            return [float(h.value) * factor(k) for k, h in enumerate(hs)]
+
+        self.settings[key] = _Setting(key, hs, show, read)
+
+    # -- applying ------------------------------------------------------------------------
     def _changed(self, event: viser.GuiEvent, key: str) -> None:
         if not from_user(event):
             return
-        value = event.target.value
-        if key in ("window", "hampel_window") and float(value).is_integer():
-            value = int(value)
+        try:
+            value = self.settings[key].read()
+        except (TypeError, ValueError):
+            return
         with self._lock:
-            self._pending[key] = list(value) if isinstance(value, tuple) else value
+            self._pending[key] = value
             if self._timer is not None:
                 self._timer.cancel()
             self._timer = threading.Timer(DEBOUNCE_S, self._apply)
@@ -90,30 +236,53 @@ class SettingsPanel:
         with self._lock:
             changes, self._pending = self._pending, {}
         if changes:
-            what = "Detector settings (" + ", ".join(f"{k}={v}" for k, v in changes.items()) + ")"
+            what = "Settings (" + ", ".join(f"{k}={_short(v)}" for k, v in changes.items()) + ")"
             self._guard(what, lambda: self._backend.set_config(changes), on_error=self._revert)
 
     def _revert(self) -> None:
         self.sync(self._config, force=True)
 
     def sync(self, config: Mapping[str, Any], force: bool = False) -> None:
-        """Show the session's current settings (skips inputs being edited)."""
+        """Show the session's current settings (skips inputs being edited unless `force`)."""
         with self._lock:
             pending = set(self._pending)
-        for key, h in self.inputs.items():
-            if key not in config or (key in pending and not force):
+        for key, value in config.items():
+            if key in self._notes:
+                self._notes[key].content = f"{LABELS.get(key, Label(key)).label}: {_short(value)}"
+            s = self.settings.get(key)
+            if s is None or value is None or (key in pending and not force):
                 continue
-            v = config[key]
-            if key in CHOICES and v not in CHOICES[key]:
-                continue  # an option this panel does not know: leave the input alone
-            self._config[key] = v
-            h.value = tuple(float(x) for x in v) if key in ("scale", "floor") else v
+            self._config[key] = value
+            try:
+                s.show(value)
+            except Exception:  # an option this panel cannot show: leave the input alone
+                continue
+            self._show_warning(key, value)
+
+    def _show_warning(self, key: str, value: Any) -> None:
+        w = self._warn.get(key)
+        if w is None:
+            return
+        text = WARNINGS.get((key, str(value)), "")
+        w.content = f"<span style='color:#b35c00'>{text}</span>" if text else ""
+        w.visible = bool(text)
 
     def set_disabled(self, disabled: bool) -> None:
-        for h in self.inputs.values():
-            h.disabled = disabled
+        for s in self.settings.values():
+            for h in s.widgets:
+                h.disabled = disabled
 
     def close(self) -> None:
         with self._lock:
             if self._timer is not None:
                 self._timer.cancel()
+
+
+def _short(v: Any) -> str:
+    if isinstance(v, list | tuple):
+        if len(v) > 4:
+            return f"[{len(v)} values]"
+        return "[" + ", ".join(_short(x) for x in v) + "]"
+    if isinstance(v, float):
+        return f"{v:.4g}" if math.isfinite(v) else str(v)
+    return str(v)

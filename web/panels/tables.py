@@ -1,10 +1,9 @@
-"""HTML for the per-joint table, the event log and loop health (pure functions)."""
+"""HTML for the per-joint table, the marked links and the status line (pure functions)."""
 
 from __future__ import annotations
 
 import html
-from collections.abc import Mapping, Sequence
-from typing import Any
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -15,7 +14,7 @@ _CSS = (
     "<style>.jg{border-collapse:collapse}"
     ".jg td,.jg th{padding:0 3px;font-size:10px;white-space:nowrap;text-align:right}"
     ".jg th{text-align:center}.jg .l{text-align:left}.jg .on{background:#f6b73c}"
-    ".jg .hit{background:#e63b3b;color:#fff}.jg .pl{background:#6fa0f0}"
+    ".jg .hit{background:#e63b3b;color:#fff}.jg .pl{background:#009aaa;color:#fff}"
     ".jg .ft{background:#c850dc;color:#fff}</style>"
 )
 
@@ -41,7 +40,7 @@ def joint_table(joints: Sequence[JointMeta], f: ViewFrame) -> str:
     rows = []
     for i, j in enumerate(joints):
         c = f.conditions[i]
-        cls = "ft" if f.fault[i] else "pl" if f.planned[i] and f.collision[i] else ""
+        cls = "ft" if f.fault[i] else "pl" if f.planned[i] else ""
         cls = cls or ("hit" if f.collision[i] else "")
         name, servo = html.escape(j.name), html.escape(j.servo)
         cells = [f"<td>{j.id}</td><td class='l'>{name}</td><td>{servo}</td>"]
@@ -67,67 +66,19 @@ def joint_table(joints: Sequence[JointMeta], f: ViewFrame) -> str:
     )
 
 
-def event_log(events: Sequence[Mapping[str, Any]], hits: Sequence[Mapping[str, Any]]) -> str:
-    """Newest events first, like the paper's tables: joint ID and the time of its
-    first flag after the matched hit's first contact (ms)."""
-    if not events:
-        return "<p>No collision events yet.</p>"
-    by_id = {h.get("hit_id"): h for h in hits}
-    rows = []
-    for ev in list(events)[::-1][:12]:
-        hit = by_id.get(ev.get("hit_id"))
-        t0 = hit.get("t_contact") if hit else None
-        t0 = float(t0) if t0 is not None else float(ev.get("t_start", 0.0))
-        ref = f"hit {hit['hit_id']} on {html.escape(str(hit.get('link')))}" if hit else "no hit"
-        joints = sorted(ev.get("joints", ()), key=lambda jj: jj.get("t_first", 0.0))
-        cells = ", ".join(
-            f"{jj.get('id')} (+{1000 * (float(jj.get('t_first', t0)) - t0):.0f} ms)"
-            for jj in joints
-        )
-        kind = "planned" if ev.get("planned") else "collision"
-        rows.append(
-            f"<tr><td>{ev.get('event_id')}</td><td>{float(ev.get('t_start', 0)):.2f}</td>"
-            f"<td class='l'>{kind}</td><td class='l'>{ref}</td>"
-            f"<td class='l' style='white-space:normal'>{cells}</td></tr>"
-        )
-    head = (
-        "<tr><th>#</th><th>t (s)</th><th>kind</th><th>cause</th>"
-        "<th>joint ID (+ms after the hit's contact, else the event's start)</th></tr>"
-    )
-    return f"{_CSS}<table class='jg'>{head}{''.join(rows)}</table>"
-
-
-HEALTH_KEYS = ("cycle_hz", "compute_ms", "overruns", "overruns_per_min", "errors", "last_error")
-
-
-def health_text(health: Mapping[str, Any]) -> str:
-    """Loop health as one markdown line: rate, compute time, overruns, errors
-    (falls back to every key the session reports)."""
-    if not health:
-        return "*loop health: no data yet*"
-    keys = [k for k in HEALTH_KEYS if k in health] or list(health)
-    parts = []
-    for k in keys:
-        v = health[k]
-        if v is None:
-            continue
-        if isinstance(v, Mapping):
-            v = " / ".join(f"{kk} {_num(vv)}" for kk, vv in v.items())
-        else:
-            v = _num(v)
-        parts.append(f"{k}: **{v}**")
-    return "loop · " + " · ".join(parts)
-
-
-def _num(v: Any) -> str:
-    return f"{v:.3g}" if isinstance(v, float) else html.escape(str(v))
-
-
 _MARK_ORDER = (
     ("collision", "collision (red)"),
     ("fault", "sensor fault (purple)"),
-    ("planned", "planned (blue)"),
+    ("planned_hit", "planned contact felt (deep teal)"),
+    ("planned", "planned contact declared (teal)"),
+    ("held", "held (pink)"),
 )
+
+
+def _links(names: Sequence[str], most: int = 6) -> str:
+    if len(names) <= most:
+        return ", ".join(names)
+    return f"{len(names)} links"
 
 
 def marks_text(links: Sequence[str], codes: Sequence[int]) -> str:
@@ -135,7 +86,9 @@ def marks_text(links: Sequence[str], codes: Sequence[int]) -> str:
     by_state: dict[str, list[str]] = {}
     for link, code in zip(links, codes):
         by_state.setdefault(STATES[int(code)], []).append(link)
-    parts = [f"{label}: {', '.join(by_state[s])}" for s, label in _MARK_ORDER if s in by_state]
+    parts = [
+        f"{label}: {_links(by_state[s])}" for s, label in _MARK_ORDER if s in by_state
+    ]
     n_cond = len(by_state.get("condition", ()))
     if n_cond:
         parts.append(f"condition violated (orange): {n_cond} links")
@@ -146,7 +99,7 @@ def banner(f: ViewFrame | None) -> str:
     if f is None:
         return "**Waiting for the first cycle…**"
     if f.stop_latched:
-        return "## PROTECTIVE STOP LATCHED\nClear it below once the robot is safe."
+        return "**PROTECTIVE STOP LATCHED** (details in the red banner) · clear it below."
     if not f.held:
         held = "none"
     elif len(f.held) > 4:

@@ -1,0 +1,364 @@
+"""`jointguard evaluate FILE... [--config FILE] [--json OUT]`: the detector over recordings,
+offline, as fast as possible.
+
+Each file (ours, or a robot bag) is read into a `Recording`, the batch
+`detector.detect` runs over all its cycles at once, `detector.EventTracker`
+turns the flags into events, and where the file holds `/hits` ground truth the
+events are scored with `detector.scoring` (the quality campaign's metrics:
+recall, latency, false alarms). Settings: the recording's own (the paper's
+preset for a bag), overridden by the `[detector]` / `[events]` tables of
+`--config` (the same TOML as `serve --config`).
+
+Exit code 0; 2 when a file could not be read (it is named on stderr and in the
+JSON, and the other files are still evaluated) or `--config` is wrong. The JSON
+report's schema is in docs/spec/interfaces.md ("jointguard evaluate").
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+
+from app.replay import add_bag_arguments
+
+__all__ = [
+    "REPORT_VERSION",
+    "add_evaluate_arguments",
+    "evaluate_recording",
+    "run_evaluate",
+    "score_recording",
+]
+
+REPORT_VERSION = 1
+
+log = logging.getLogger("jointguard.evaluate")
+
+
+def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "files", type=Path, nargs="+", metavar="FILE", help="recordings (.mcap) or robot bags"
+    )
+    p.add_argument(
+        "--config", type=Path, default=None, metavar="FILE", help="settings TOML ([detector])"
+    )
+    p.add_argument("--json", type=Path, default=None, metavar="OUT", help="write the report here")
+    p.add_argument(
+        "--progress",
+        action="store_true",
+        help="show the progress bar even when stderr is not a terminal",
+    )
+    add_bag_arguments(p)
+
+
+# -- one recording -----------------------------------------------------------------------------
+
+
+def _detector_config(rec: Any, overrides: Mapping[str, Any]) -> Any:
+    """The recording's settings (with its `dt`) under the `--config` overrides."""
+    from detector import DetectorConfig
+
+    base = dict(rec.settings)
+    base.setdefault("dt", rec.dt)
+    known = {f for f in DetectorConfig().to_dict()}
+    unknown = sorted(set(base) - known)
+    base = {k: v for k, v in base.items() if k in known}  # a newer file's extra settings
+    try:
+        cfg = DetectorConfig().replace(**{**base, **dict(overrides)})
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"detector settings: {e}") from None
+    return cfg, unknown
+
+
+def score_recording(recording: Any, flags: np.ndarray, quiet: float = 0.3) -> dict[str, Any] | None:
+    """Recall, latency and false alarms of `flags` `(T, n)` against the recording's hits
+    (`detector.scoring`, the quality campaign's metrics), or None without ground truth.
+
+    Every hit that made contact counts as observable (a recording does not say); its load
+    path comes from the THORMANG3 joint table (standing robots: plus both legs), and is
+    every joint for another robot."""
+    from detector.scoring import HitTruth, ScoringConfig, score_run, summarize
+
+    hits = [h for h in recording.hits if h.get("t_contact") is not None]
+    if not recording.hits:
+        return None
+    ids = recording.joint_ids
+    standing = not bool(recording.metadata.get("sim", {}).get("mounted", True))
+    truths = []
+    for h in hits:
+        link = str(h.get("link", ""))
+        load_path, proximal = frozenset(ids), None
+        if recording.robot == "THORMANG3":
+            from sim.robot import load_path_ids, proximal_joint_id
+
+            try:
+                load_path, proximal = load_path_ids(link, standing), proximal_joint_id(link)
+            except ValueError:  # a link the table does not know: any joint counts
+                pass
+        truths.append(
+            HitTruth(
+                hit_id=int(h.get("hit_id", len(truths) + 1)),
+                t_contact=float(h["t_contact"]),
+                intensity=str(h.get("intensity") or h.get("mode") or "hit"),
+                observable=True,
+                load_path=load_path,
+                proximal=proximal,
+                link=link,
+            )
+        )
+    run = score_run(recording.t, flags, ids, truths, ScoringConfig(quiet=quiet))
+    summary = _finite(summarize([run]).to_dict())
+    per_hit = [
+        {
+            "hit_id": r.truth.hit_id,
+            "link": r.truth.link,
+            "t_contact": r.truth.t_contact,
+            "detected": r.detected,
+            "latency": r.latency,
+            "flagged": list(r.flagged_ids),
+        }
+        for r in run.hits
+    ]
+    return {
+        "hits": len(truths),
+        "missed_mallets": len(recording.hits) - len(hits),
+        "detected": sum(r.detected for r in run.hits),
+        "recall": (sum(r.detected for r in run.hits) / len(truths)) if truths else None,
+        "latency_median": summary["latency_median"],
+        "latency_p95": summary["latency_p95"],
+        "false_alarms": run.false_alarms,
+        "false_alarm_times": list(run.false_alarm_times),
+        "false_alarms_per_minute": summary["false_alarms_per_minute"],
+        "per_hit": per_hit,
+        "summary": summary,
+    }
+
+
+def _finite(value: Any) -> Any:
+    """NaN/inf → None, recursively (JSON has no non-finite numbers)."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    if isinstance(value, float | np.floating) and not math.isfinite(value):
+        return None
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _events(rec: Any, series: Any, options: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """Flags → events (`EventTracker`), each joint with its name; times on the file's clock."""
+    from detector import EventConfig, EventTracker
+
+    tracker = EventTracker(EventConfig(**options), joint_ids=rec.joint_ids)
+    t, flags, cond = rec.t, series.collision, series.conditions
+    none = np.zeros(flags.shape[1], dtype=bool)
+    # Only the cycles that flag, and the quiet cycle that closes an open event, change
+    # anything: the tracker sees exactly those, at the times the step loop would.
+    last = -1  # the last cycle fed
+    for k in [*np.flatnonzero(flags.any(axis=1)), len(t)]:
+        ev = tracker.open_event
+        if ev is not None:
+            j = max(_closing_cycle(t, ev.t_last, tracker.cfg.quiet), last + 1)
+            if j < k:
+                tracker.update(float(t[j]), none, cond[j])
+        if k < len(t):
+            tracker.update(float(t[k]), flags[k], cond[k])
+            last = k
+    names = {j.id: j.name for j in rec.joints}
+    out = []
+    for ev in tracker.events:
+        d = ev.to_dict()
+        for j in d["joints"]:
+            j["name"] = names.get(j["id"], str(j["id"]))
+        out.append(d)
+    return out
+
+
+def _closing_cycle(t: np.ndarray, t_last: float, quiet: float) -> int:
+    """The first cycle at which `t - t_last >= quiet` (as the tracker computes it)."""
+    j = int(np.searchsorted(t, t_last + quiet))
+    while j > 0 and t[j - 1] - t_last >= quiet:
+        j -= 1
+    while j < len(t) and t[j] - t_last < quiet:
+        j += 1
+    return j
+
+
+def evaluate_recording(
+    rec: Any,
+    detector: Mapping[str, Any] | None = None,
+    events: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The report of one `Recording` (the `files[]` object of the JSON)."""
+    from detector import detect
+
+    cfg, unknown = _detector_config(rec, detector or {})
+    notes = list(rec.notes)
+    if unknown:
+        notes.append(f"settings this version does not know, ignored: {', '.join(unknown)}")
+    if cfg.uses_residual:
+        raise ValueError(
+            f"mode {cfg.mode!r} needs the momentum residual's terms, which a recording does "
+            "not hold: evaluate the signal modes"
+        )
+    t0 = time.perf_counter()
+    series = detect(rec.q, rec.qd, rec.tau, rec.q_des, cfg, rec.joint_ids)
+    detect_s = time.perf_counter() - t0
+    options = dict(events or {})
+    evs = _events(rec, series, options)
+    recorded = None
+    if rec.flags is not None:
+        same = (series.collision == rec.flags).all(axis=1)
+        recorded = {
+            "events": len(rec.events),
+            "flagged_cycles": int(rec.flags.any(axis=1).sum()),
+            "cycles_differing": int((~same).sum()),
+            "identical": bool(same.all()),
+        }
+    return _finite(
+        {
+            "file": rec.path,
+            "ok": True,
+            "robot": rec.robot,
+            "format": rec.metadata.get("source", "jointguard"),
+            "cycles": rec.n_cycles,
+            "duration": rec.duration,
+            "dt": cfg.dt,
+            "complete": rec.complete,
+            "notes": notes,
+            "settings": cfg.to_dict(),
+            "joints": [{"id": j.id, "name": j.name} for j in rec.joints],
+            "flagged_cycles": int(series.collision.any(axis=1).sum()),
+            "events": evs,
+            "recorded": recorded,
+            "score": score_recording(rec, series.collision, options.get("quiet", 0.3)),
+            "detect_seconds": detect_s,
+        }
+    )
+
+
+# -- the command -------------------------------------------------------------------------------
+
+
+class _Bar:
+    """A one-line progress bar on stderr (only when it is a terminal, or forced)."""
+
+    def __init__(self, label: str, on: bool, out: TextIO | None = None) -> None:
+        self.label, self.on, self.out = label, on, out or sys.stderr
+        self._last = -1.0
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.on or total <= 0:
+            return
+        frac = min(done / total, 1.0)
+        if frac - self._last < 0.01 and frac < 1.0:
+            return
+        self._last = frac
+        filled = int(frac * 30)
+        self.out.write(f"\r{self.label} [{'#' * filled}{'.' * (30 - filled)}] {frac:4.0%}")
+        self.out.flush()
+
+    def done(self, text: str) -> None:
+        if self.on:
+            self.out.write(f"\r{self.label}: {text}\x1b[K\n")
+            self.out.flush()
+
+
+def _print_report(report: Mapping[str, Any], out: TextIO) -> None:
+    if not report["ok"]:
+        return
+    print(
+        f"{report['file']}: {report['robot']}, {report['cycles']} cycles, "
+        f"{report['duration']:.2f} s, {len(report['events'])} event(s)",
+        file=out,
+    )
+    for note in report["notes"]:
+        print(f"  note: {note}", file=out)
+    for ev in report["events"]:
+        joints = ", ".join(f"{j['id']} {j['name']} @ {j['t_first']:.3f}" for j in ev["joints"])
+        print(f"  event {ev['event_id']} at {ev['t_start']:.3f} s: {joints}", file=out)
+    rec = report["recorded"]
+    if rec is not None:
+        same = "identical" if rec["identical"] else f"{rec['cycles_differing']} cycles differ"
+        print(f"  flags vs recorded: {same}", file=out)
+    s = report["score"]
+    if s is not None:
+        lat = s["latency_median"]
+        lat_text = "—" if lat is None else f"{lat * 1e3:.0f} ms"
+        recall = "—" if s["recall"] is None else f"{s['recall']:.0%}"
+        print(
+            f"  hits {s['hits']}: recall {recall}, median latency {lat_text}, "
+            f"false alarms {s['false_alarms']}",
+            file=out,
+        )
+
+
+def run_evaluate(args: argparse.Namespace) -> int:
+    """The `evaluate` command; returns the exit code."""
+    from app.settings import load_settings
+    from recordings.bags import BagConfig
+    from recordings.loader import read_any
+
+    try:
+        settings = load_settings(args.config, env={}) if args.config else None
+    except ValueError as e:
+        print(f"jointguard evaluate: {e}", file=sys.stderr)
+        return 2
+    detector = dict(settings.detector) if settings else {}
+    events = dict(settings.events) if settings else {}
+    bag = BagConfig(args.state_topic, args.desired_topic)
+    show = bool(args.progress or sys.stderr.isatty())
+    reports: list[dict[str, Any]] = []
+    failed = 0
+    for path in args.files:
+        bar = _Bar(f"reading {path.name}", show)
+        try:
+            rec = read_any(path, bag, progress=bar)
+            bar.label = f"detecting {path.name}"
+            bar(0, 1)
+            report = evaluate_recording(rec, detector, events)
+            bar.done(f"{report['cycles']} cycles in {report['detect_seconds']:.2f} s")
+        except Exception as e:  # RecordingError names the file; others get it here
+            bar.done("failed")
+            if not isinstance(e, ValueError):  # not the input's fault: say what broke
+                log.exception("evaluating %s failed", path)
+                e = RuntimeError(f"{type(e).__name__}: {e}")
+            text = str(e) if str(path) in str(e) else f"{path}: {e}"
+            print(f"jointguard evaluate: {text}", file=sys.stderr)
+            reports.append({"file": str(path), "ok": False, "error": text})
+            failed += 1
+            continue
+        reports.append(report)
+        _print_report(report, sys.stdout)
+    document = {
+        "version": REPORT_VERSION,
+        "config": str(args.config) if args.config else None,
+        "files": reports,
+        "failed": failed,
+    }
+    if args.json is not None:
+        _write_json(args.json, document)
+    return 2 if failed else 0
+
+
+def _write_json(path: Path, document: Mapping[str, Any]) -> None:
+    text = json.dumps(document, indent=1, allow_nan=False)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text + "\n")
+    tmp.replace(path)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="jointguard evaluate")
+    add_evaluate_arguments(p)
+    return run_evaluate(p.parse_args(argv))

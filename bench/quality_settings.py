@@ -1,0 +1,152 @@
+"""The detector settings the campaign compares, all on the same simulated runs.
+
+Each `Setting` builds a `DetectorConfig` for one mounting from what the campaign
+fitted on the calibration runs only (`Fitted`: the residual's per-joint thresholds,
+the command-aware scale). `paper` is the exact preset.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from detector import DetectorConfig
+from sim import robot
+
+#: Floor of 2.5 counts of the coarsest encoder on conditions 1 and 2 (the sim calibration).
+LSB_FLOOR = 2.5 * max(s.position_lsb for s in robot.SERVO_CLASSES.values())
+FLOOR = (LSB_FLOOR, LSB_FLOOR, 0.0)
+#: Fixed torque-residual levels, fractions of each servo's torque limit (industrial style:
+#: a "contact" level and a "collision" level, not fitted to anything).
+CONTACT_LEVEL, COLLISION_LEVEL = 0.10, 0.30
+TORQUE_LIMIT = np.array([j.servo_class.torque_limit for j in robot.JOINTS])
+RESIDUAL_SAFETY, RESIDUAL_FLOOR = 1.5, 0.05  # as `jointguard calibrate`
+#: Scales tried for `command-aware` on the calibration runs; the smallest without a false
+#: alarm there is used.
+COMMAND_SCALES = (1.5, 1.75, 2.0, 2.5, 3.0)
+
+
+@dataclass(frozen=True)
+class Fitted:
+    """What the campaign fitted on the calibration runs: the residual's per-joint
+    thresholds `(29,)` N·m (None: not calibrated) and the command-aware scale."""
+
+    residual_threshold: tuple[float, ...] | None = None
+    command_scale: float = 2.0
+
+
+Build = Callable[[Fitted], DetectorConfig | None]
+
+
+@dataclass(frozen=True)
+class Setting:
+    """A named detector setting; `build(fitted)` gives its config for one mounting."""
+
+    name: str
+    description: str
+    build: Build
+    residual: bool = False
+
+
+_BASE = DetectorConfig(floor=FLOOR)
+SLIDING_125 = _BASE.replace(update="sliding", scale=(1.25, 1.25, 1.25))
+#: The command-aware conditions under the paper's AND: condition 1 on the tracking
+#: error's change, sliding thresholds × 1.25, a grace of 0.15 s after a commanded change
+#: (own joint silent, every joint's thresholds × 2).
+COMMAND_AWARE_ALL = SLIDING_125.replace(
+    condition1="tracking", grace=0.15, grace_jerk=3.0, grace_scale=2.0
+)
+
+
+def command_aware(scale: float) -> DetectorConfig:
+    """The command-aware conditions, two of three, thresholds × `scale`."""
+    return COMMAND_AWARE_ALL.replace(fusion="majority", scale=(scale, scale, scale))
+
+
+def _fixed(cfg: DetectorConfig) -> Build:
+    return lambda fitted: cfg
+
+
+def _fitted_command(fitted: Fitted) -> DetectorConfig:
+    return command_aware(fitted.command_scale)
+
+
+def _res(mode: str, conditions: bool = False) -> Build:
+    def build(fitted: Fitted) -> DetectorConfig | None:
+        if fitted.residual_threshold is None:
+            return None
+        base = _fitted_command(fitted) if conditions else DetectorConfig()
+        return base.replace(mode=mode, residual_threshold=tuple(fitted.residual_threshold))
+
+    return build
+
+
+def _torque_level(level: float) -> Build:
+    thr = tuple(float(v) for v in level * TORQUE_LIMIT)
+    return lambda fitted: DetectorConfig(mode="residual", residual_threshold=thr)
+
+
+SETTINGS: tuple[Setting, ...] = (
+    Setting("paper", "the paper's preset exactly (configs/paper.toml)", _fixed(DetectorConfig())),
+    Setting(
+        "paper-any",
+        "the preset, fusion `any` (the text read literally)",
+        _fixed(DetectorConfig(fusion="any")),
+    ),
+    Setting("sim-floor", "the preset + floor 2.5 counts (the old default)", _fixed(_BASE)),
+    Setting("sliding", "floor + sliding window", _fixed(_BASE.replace(update="sliding"))),
+    Setting("sliding-1.25", "floor + sliding + scale 1.25", _fixed(SLIDING_125)),
+    Setting(
+        "demo",
+        "configs/demo.toml: floor + sliding + scale 1.5",
+        _fixed(_BASE.replace(update="sliding", scale=(1.5, 1.5, 1.5))),
+    ),
+    Setting(
+        "tracking",
+        "floor + condition 1 on Δ(Pc − Pd)",
+        _fixed(_BASE.replace(condition1="tracking")),
+    ),
+    Setting(
+        "tracking-sliding-1.25",
+        "floor + Δ(Pc − Pd) + sliding + scale 1.25",
+        _fixed(SLIDING_125.replace(condition1="tracking")),
+    ),
+    Setting(
+        "grace",
+        "sliding-1.25 + grace 0.15 s (×2 body-wide)",
+        _fixed(SLIDING_125.replace(grace=0.15, grace_scale=2.0)),
+    ),
+    Setting(
+        "command-aware-all",
+        "Δ(Pc − Pd) + sliding + scale 1.25 + grace 0.15 s (×2), all 3",
+        _fixed(COMMAND_AWARE_ALL),
+    ),
+    Setting(
+        "command-aware",
+        "Δ(Pc − Pd) + sliding + grace 0.15 s (×2) + 2 of 3, scale fitted on calibration runs",
+        _fitted_command,
+    ),
+    Setting(
+        "residual",
+        "momentum observer, per-joint thresholds fitted on calibration runs",
+        _res("residual"),
+        residual=True,
+    ),
+    Setting("either", "command-aware OR residual", _res("either", True), residual=True),
+    Setting("both", "command-aware AND residual", _res("both", True), residual=True),
+    Setting(
+        "torque-contact",
+        f"fixed residual level {CONTACT_LEVEL:.0%} of the torque limit",
+        _torque_level(CONTACT_LEVEL),
+        residual=True,
+    ),
+    Setting(
+        "torque-collision",
+        f"fixed residual level {COLLISION_LEVEL:.0%} of the torque limit",
+        _torque_level(COLLISION_LEVEL),
+        residual=True,
+    ),
+)
+BY_NAME = {s.name: s for s in SETTINGS}

@@ -1,0 +1,78 @@
+"""Momentum-residual benchmark (run on demand, never in the test suite).
+
+    python -m bench.residual [--cycles N]
+
+Prints median and p99 times (µs) of: the perturbed model's terms for one cycle
+(`sim.dynamics.MomentumTerms.step`, mounted and free-standing), the observer's step
+(`detector.residual.ResidualObserver`), a whole `Detector.step` in mode "conditions" and
+"either" (the residual fused with the paper's conditions), and `SimSource.next_cycle`
+without and with the terms (what the monitor's loop pays). Interleaved per cycle so that
+load from other processes hits all alike; reported with the machine's load average.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+
+def _stats(xs: list[float]) -> str:
+    a = np.array(xs) * 1e6
+    return f"median {np.median(a):7.1f} µs   p99 {np.percentile(a, 99):7.1f} µs"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--cycles", type=int, default=2000)
+    args = ap.parse_args()
+
+    from app.sources import SimSource
+    from detector import Detector, DetectorConfig
+    from detector.residual import ResidualObserver
+    from sim.dynamics import DynamicsModel, MomentumTerms
+
+    n = 29
+    thr = tuple([1.0] * n)
+    plain = SimSource(seed=1)
+    dyn = SimSource(seed=1)
+    dyn.set_dynamics(True)
+    for src in (plain, dyn):
+        src.simulator.set_motion("wave")
+    free = MomentumTerms(DynamicsModel(mounted=False))
+    obs = ResidualObserver(n, 50.0, 1, 0.008, np.ones(n), np.ones(n), np.ones(n))
+    det_c = Detector(DetectorConfig(), n)
+    det_e = Detector(DetectorConfig(mode="either", residual_threshold=thr), n)
+    times: dict[str, list[float]] = {k: [] for k in ("src", "src+terms", "free", "obs", "c", "e")}
+    base_q = np.array([0, 0, 0.8, 1, 0, 0, 0.0])
+    for _ in range(args.cycles):
+        t0 = time.perf_counter()
+        plain.next_cycle()
+        t1 = time.perf_counter()
+        c = dyn.next_cycle()
+        t2 = time.perf_counter()
+        free.step(c.q, c.qd, base_q, np.zeros(6), np.zeros((2, 6)), c.q_des)
+        t3 = time.perf_counter()
+        obs.step(c.tau, c.momentum, c.beta, c.q, c.qd, c.q_des)
+        t4 = time.perf_counter()
+        det_c.step(c.q, c.qd, c.tau, c.q_des)
+        t5 = time.perf_counter()
+        det_e.step(c.q, c.qd, c.tau, c.q_des, momentum=c.momentum, beta=c.beta)
+        t6 = time.perf_counter()
+        for key, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)):
+            times[key].append(dt)
+    print(f"{args.cycles} cycles, 29 joints, load average {os.getloadavg()[0]:.1f}")
+    print(f"SimSource.next_cycle               {_stats(times['src'])}")
+    print(f"SimSource.next_cycle + terms       {_stats(times['src+terms'])}")
+    extra = np.median(times["src+terms"]) - np.median(times["src"])
+    print(f"  -> terms cost in the loop        median {extra * 1e6:7.1f} µs")
+    print(f"MomentumTerms.step (free-standing) {_stats(times['free'])}")
+    print(f"ResidualObserver.step (gate on)    {_stats(times['obs'])}")
+    print(f"Detector.step mode=conditions      {_stats(times['c'])}")
+    print(f"Detector.step mode=either          {_stats(times['e'])}")
+
+
+if __name__ == "__main__":
+    main()

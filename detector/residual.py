@@ -1,0 +1,293 @@
+"""The generalized-momentum observer (De Luca; Haddadin et al. 2017), vectorised per joint.
+
+Inputs per cycle `k`, each `(n,)`: the measured torque `τ_k` (N·m), and from a dynamic
+model of the robot (`sim.dynamics` for the simulated one) the joints' generalized momentum
+`p_k = (M(q) q̇)_joints` (N·m·s) and `β_k` (N·m), the cycle's mean of
+`c(q, q̇) + D q̇ − Ṁ q̇` (plus the model's servo-lag and ground terms), so that
+
+    ṗ = τ + τ_ext − β.
+
+Observer (continuous): `ṙ = K (τ_ext − r)`, i.e. `r = K (p − p_0 − ∫(τ − β + r) dt)`.
+Discretised exactly for an input constant over each cycle (stable for any gain `K > 0`):
+
+    e_k = (p_k − p_{k−1}) / dt − τ̃_k + β_k      (the cycle's external-torque estimate)
+    r_k = a · r_{k−1} + (1 − a) · e_k,          a = exp(−K · dt)
+
+`τ̃_k` is a centred running median of `w = residual_median` torque samples (odd): the
+sensors' single-sample glitches (tens of N·m) never reach `r`. Centring costs
+`d = (w − 1) / 2` cycles: the residual output at step `k` is the observer's value for
+cycle `k − d` (`p`, `β` are delayed to match). `w = 1`: no median, no delay.
+
+Servo gate (optional, no delay): with the servo law fitted per joint,
+`τ_pred = clip(kp (q_des − q) − kv q̇, ±limit)` (what a position servo's torque is, apart
+from noise), a
+reading with `|τ_k − τ_pred,k| > gate_j` is a glitch and `τ_pred,k` stands in for it, at
+most `MAX_GATED` cycles in a row (a servo pinned at its torque limit is then believed). It
+runs before the median, so `median = 1` gives a glitch-free residual without delay. A
+reading is only taken for a glitch if it is also farther than the gate from the previous
+kept reading: a servo pinned at its torque limit departs from the (unclipped) law, not
+from its previous reading.
+
+A joint's flag: `|r_k| > margin · threshold_j` (N·m, per joint, fitted on contact-free runs
+by `jointguard calibrate`).
+
+Non-finite input (τ, p or β of a joint, or of any sample inside its median window): that
+joint's update is skipped, its `r` is held, its flag is False, and its next finite cycle
+only re-anchors `p_{k−1}` (no `e` across the gap): the observer state never holds a NaN.
+Streaming (`ResidualObserver.step`) and batch (`residual_series`) run the same element-wise
+operations in the same order: identical bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["MAX_GATED", "ResidualObserver", "gate_torque", "median_window", "residual_series"]
+
+#: Readings replaced in a row at most by the servo gate (glitches are single samples; two in a
+#: row on a joint happen about once a minute over 29 joints, three about once in 10 hours).
+MAX_GATED = 2
+
+
+def gate_torque(
+    tau: np.ndarray, pred: np.ndarray, kept: np.ndarray, gate: np.ndarray, run: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`(τ̃, kept', run')`: `τ` with glitches replaced by `pred`, the last reading let
+    through, and the number of readings replaced in a row.
+
+    A glitch is a reading farther than `gate` both from the servo law `pred` and from the
+    last reading let through `kept` (a law that is wrong for a while, e.g. lowered gains,
+    departs slowly from the readings), unless `MAX_GATED` readings in a row were replaced."""
+    with np.errstate(invalid="ignore"):
+        bad = (np.abs(tau - pred) > gate) & (np.abs(tau - kept) > gate) & (run < MAX_GATED)
+        keep = ~bad & np.isfinite(tau)
+    return np.where(bad, pred, tau), np.where(keep, tau, kept), np.where(bad, run + 1, 0)
+
+
+class _Servo:
+    """The gate's servo law: per-joint `kp`, `kv` (N·m/rad, N·m·s/rad), `gate` (N·m) and
+    the servo's torque `limit` (N·m; None: unlimited)."""
+
+    def __init__(self, gate, kp, kv, limit=None) -> None:
+        self.gate = np.asarray(gate, dtype=float)
+        self.kp = np.asarray(kp, dtype=float)
+        self.kv = np.asarray(kv, dtype=float)
+        self.limit = None if limit is None else np.asarray(limit, dtype=float)
+
+    def predict(self, q, qd, q_des) -> np.ndarray:
+        with np.errstate(invalid="ignore"):
+            law = self.kp * (q_des - q) - self.kv * qd
+            if self.limit is not None:
+                law = np.minimum(np.maximum(law, -self.limit), self.limit)
+            return law
+
+
+def median_window(x: np.ndarray) -> np.ndarray:
+    """Median over axis 0 of an odd-length stack `(w, ...)` (an exact selection)."""
+    if x.shape[0] == 1:
+        return x[0]
+    if x.shape[0] == 3:
+        a, b, c = x[0], x[1], x[2]
+        return np.maximum(np.minimum(a, b), np.minimum(np.maximum(a, b), c))
+    return np.median(x, axis=0)
+
+
+class ResidualObserver:
+    """Streaming momentum observer for `n` joints (state: vectors of `(n,)`).
+
+    `gain` K (1/s), `median` w (odd), `dt` (s). See the module docstring.
+    """
+
+    def __init__(
+        self,
+        n: int,
+        gain: float,
+        median: int,
+        dt: float,
+        gate: np.ndarray | None = None,
+        servo_kp: np.ndarray | None = None,
+        servo_kv: np.ndarray | None = None,
+        servo_limit: np.ndarray | None = None,
+    ) -> None:
+        self.n = int(n)
+        self.servo = None if gate is None else _Servo(gate, servo_kp, servo_kv, servo_limit)
+        self._run = np.zeros(self.n, dtype=np.int64)
+        self._kept = np.full(self.n, np.nan)  # last reading the gate let through (or its stand-in)
+        self.median = int(median)
+        self._buf = np.full((3, self.median, self.n), np.nan)  # τ, p, β; oldest first
+        self._count = 0
+        self.set_gain(gain, dt)
+        self.r = np.zeros(self.n)
+        self._p_prev = np.zeros(self.n)
+        self._has_prev = np.zeros(self.n, dtype=bool)
+
+    def set_gain(self, gain: float, dt: float) -> None:
+        """Change K or dt from the next cycle on; the observer state is kept."""
+        self.gain, self.dt = float(gain), float(dt)
+        self.a = math.exp(-self.gain * self.dt)
+
+    def set_servo(self, gate=None, servo_kp=None, servo_kv=None, servo_limit=None) -> None:
+        """Change the servo gate from the next cycle on (None: off)."""
+        self.servo = None if gate is None else _Servo(gate, servo_kp, servo_kv, servo_limit)
+
+    def step(
+        self,
+        tau: np.ndarray,
+        p: np.ndarray,
+        beta: np.ndarray,
+        q: np.ndarray | None = None,
+        qd: np.ndarray | None = None,
+        q_des: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Push one cycle; returns `(r, valid)`: `r` (n,) N·m for cycle `k − d` (a copy),
+        `valid` (n,) bool, whether each joint's observer was updated this step. `q`, `qd`,
+        `q_des` (n,) feed the servo gate (when it is on)."""
+        if self.servo is not None:
+            tau, self._kept, self._run = gate_torque(
+                tau, self.servo.predict(q, qd, q_des), self._kept, self.servo.gate, self._run
+            )
+        buf = self._buf
+        buf[:, :-1] = buf[:, 1:]
+        buf[0, -1], buf[1, -1], buf[2, -1] = tau, p, beta
+        self._count += 1
+        d = (self.median - 1) // 2
+        with np.errstate(invalid="ignore"):
+            valid = np.isfinite(buf[0]).all(axis=0) & np.isfinite(buf[1:, -1 - d]).all(axis=0)
+            if self._count < self.median:
+                valid = np.zeros(self.n, dtype=bool)
+            tau_med = median_window(buf[0])
+            pc, bc = buf[1, -1 - d], buf[2, -1 - d]
+            upd = valid & self._has_prev
+            e = (pc - self._p_prev) / self.dt - tau_med + bc
+            self.r = np.where(upd, self.a * self.r + (1.0 - self.a) * e, self.r)
+        self._p_prev = np.where(valid, pc, self._p_prev)
+        self._has_prev = valid
+        return self.r.copy(), valid
+
+
+def residual_series(
+    tau: np.ndarray,
+    p: np.ndarray,
+    beta: np.ndarray,
+    gain: float,
+    median: int,
+    dt: float,
+    gate: np.ndarray | None = None,
+    servo_kp: np.ndarray | None = None,
+    servo_kv: np.ndarray | None = None,
+    servo_limit: np.ndarray | None = None,
+    q: np.ndarray | None = None,
+    qd: np.ndarray | None = None,
+    q_des: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """`(r, valid)`, each `(T, n)`, over a whole run: `ResidualObserver.step` row by row,
+    with the element-wise work done on whole arrays (the recursions are loops of `(n,)`
+    vector operations). The gate's arguments as in `ResidualObserver`; `q, qd, q_des`
+    `(T, n)` when it is on."""
+    n_cycles, n = tau.shape
+    if gate is not None:
+        servo = _Servo(gate, servo_kp, servo_kv, servo_limit)
+        pred = servo.predict(q, qd, q_des)
+        gated = np.empty_like(tau)
+        run = np.zeros(n, dtype=np.int64)
+        kept = np.full(n, np.nan)
+        for k in range(n_cycles):
+            gated[k], kept, run = gate_torque(tau[k], pred[k], kept, servo.gate, run)
+        tau = gated
+    w = int(median)
+    d = (w - 1) // 2
+    r_out = np.zeros((n_cycles, n))
+    valid = np.zeros((n_cycles, n), dtype=bool)
+    if n_cycles < w:
+        return r_out, valid
+    with np.errstate(invalid="ignore"):
+        # Window ending at cycle k (k >= w-1) serves step k; its centre is k - d.
+        stack = np.stack([tau[i : n_cycles - w + 1 + i] for i in range(w)])  # (w, T-w+1, n)
+        fin_tau = np.isfinite(stack).all(axis=0)
+        pc = p[d : n_cycles - w + 1 + d]
+        bc = beta[d : n_cycles - w + 1 + d]
+        v = fin_tau & np.isfinite(pc) & np.isfinite(bc)
+        tau_med = median_window(stack)
+        valid[w - 1 :] = v
+        # p_{k-1} is the last valid centre, used only when the previous step was valid.
+        p_prev = np.zeros_like(pc)
+        p_prev[1:] = pc[:-1]
+        has_prev = np.zeros_like(v)
+        has_prev[1:] = v[:-1]
+        upd = v & has_prev
+        e = (pc - p_prev) / dt - tau_med + bc
+    a = math.exp(-float(gain) * float(dt))
+    r = np.zeros(n)
+    for i in range(len(e)):
+        r = np.where(upd[i], a * r + (1.0 - a) * e[i], r)
+        r_out[w - 1 + i] = r
+    return r_out, valid
+
+
+def residual_flags(
+    r: np.ndarray, valid: np.ndarray, threshold: np.ndarray, margin: float
+) -> np.ndarray:
+    """`(…, n)` bool: `valid & (|r| > margin · threshold)`."""
+    return valid & (np.abs(r) > margin * threshold)
+
+
+def fuse_modes(conditions_flag: np.ndarray, residual_flag: np.ndarray, mode: str) -> np.ndarray:
+    """The final flag of `mode` from the paper's final flag and the residual's."""
+    if mode == "conditions":
+        return conditions_flag
+    if mode == "residual":
+        return residual_flag.copy()
+    if mode == "either":
+        return conditions_flag | residual_flag
+    if mode == "both":
+        return conditions_flag & residual_flag
+    raise ValueError(f"unknown mode {mode!r}")
+
+
+def check_terms(name: str, x: object, shape: tuple[int, ...], mode: str) -> np.ndarray:
+    """`momentum` / `beta` as float64 of `shape`, or a ValueError naming the problem."""
+    if x is None:
+        raise ValueError(
+            f"{name} is required with mode={mode!r} (the momentum residual): pass momentum= "
+            "and beta= from the robot's dynamic model (sim.dynamics)"
+        )
+    arr = np.asarray(x)
+    if arr.dtype == bool or not (
+        np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)
+    ):
+        raise ValueError(f"{name} must be a real numeric array, got dtype {arr.dtype}")
+    if arr.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
+    return arr.astype(np.float64, copy=False)
+
+
+def check_threshold(threshold: tuple[float, ...] | None, n: int) -> np.ndarray | None:
+    """The per-joint threshold as `(n,)`, or a ValueError if its length is not `n`."""
+    if threshold is None:
+        return None
+    if len(threshold) != n:
+        raise ValueError(
+            f"residual_threshold has {len(threshold)} entries but the detector has {n} joints"
+        )
+    return np.asarray(threshold, dtype=float)
+
+
+def servo_settings(cfg, n: int) -> tuple[np.ndarray | None, ...]:
+    """`(gate, kp, kv, limit)` of `cfg` as `(n,)` arrays (all None when the gate is off;
+    `limit` None when not given); a ValueError if their length is not `n`."""
+    if cfg.residual_gate is None:
+        return None, None, None, None
+    if len(cfg.residual_gate) != n:
+        raise ValueError(
+            f"residual_gate has {len(cfg.residual_gate)} entries but the detector has {n} joints"
+        )
+    limit = cfg.residual_servo_limit
+    return (
+        *(
+            np.asarray(v, dtype=float)
+            for v in (cfg.residual_gate, cfg.residual_servo_kp, cfg.residual_servo_kv)
+        ),
+        None if limit is None else np.asarray(limit, dtype=float),
+    )

@@ -1,0 +1,322 @@
+"""The operator's view as a trial supervisor uses it, in a real browser (Playwright +
+Debian's Chromium, software WebGL) against a real `jointguard serve --fast`.
+
+One server and one page for the module; everything waits for frames by polling
+(SwiftShader draws a few frames per second). Checked on what the page shows: the stop
+banner's pixels and text, the plots' tick labels as uPlot draws them (`fillText` on its
+canvases, recorded by an init script), the event log's row of a hit, the planned
+colour on the robot, a refused setting reverting, and `/docs` with no outside request.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import socket
+import tempfile
+from urllib.parse import urlparse
+
+import httpx
+import numpy as np
+import playwright.sync_api as playwright_api
+import pytest
+from polling import wait_for
+from test_browser_view import Scene, dismiss_notifications, shot
+
+from app.testing import CHROMIUM, CHROMIUM_FLAGS, ServerProcess
+from sim.robot import detector_calibration
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+VIEWPORT = {"width": 1100, "height": 700}
+WRIST = "r_arm_wr_p_link"
+QUIET = {"floor": list(detector_calibration()["floor"]), "policy": "monitor"}
+
+# Records the text uPlot draws on its canvases (tick labels are canvas text, not DOM).
+RECORD_UPLOT_TEXT = """
+(() => {
+  window.__jgPlotText = new Set();
+  const orig = CanvasRenderingContext2D.prototype.fillText;
+  CanvasRenderingContext2D.prototype.fillText = function (text, ...rest) {
+    try {
+      if (this.canvas && this.canvas.closest && this.canvas.closest('.uplot')) {
+        window.__jgPlotText.add(String(text));
+      }
+    } catch (e) {}
+    return orig.call(this, text, ...rest);
+  };
+})();
+"""
+
+
+# The drawn banner's rectangle (its text changes each second, so the node is replaced).
+BANNER_BOX = """
+(() => {
+  for (const el of document.querySelectorAll("#jg-banner[data-state='stop']")) {
+    const r = el.getBoundingClientRect();
+    if (r.width > 0 && r.height > 0) return {x: r.x, y: r.y, width: r.width, height: r.height};
+  }
+  return null;
+})()
+"""
+
+
+def _free_port() -> int:
+    for port in range(18200, 18300):
+        with socket.socket() as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return port
+    raise RuntimeError("no free port in 18200-18299")
+
+
+@pytest.fixture(scope="module")
+def server():
+    if not os.path.exists(CHROMIUM):
+        if os.environ.get("CI"):
+            pytest.fail(f"{CHROMIUM} missing: `make test` installs Debian's chromium")
+        pytest.skip("Debian chromium not installed (make chromium)")
+    with ServerProcess("--fast", "--viser-port", str(_free_port())) as srv:
+        assert srv.view_url
+        yield srv
+
+
+@pytest.fixture(scope="module")
+def api(server):
+    with httpx.Client(base_url=server.url, timeout=10.0) as c:
+        assert c.put("/api/config", json=QUIET).status_code == 200
+        yield c
+
+
+@pytest.fixture(scope="module")
+def browser_ctx():
+    with playwright_api.sync_playwright() as p:
+        ctx = p.chromium.launch_persistent_context(
+            tempfile.mkdtemp(prefix="jg-chromium-"),
+            executable_path=CHROMIUM,
+            headless=True,
+            args=CHROMIUM_FLAGS,
+            viewport=VIEWPORT,
+        )
+        yield ctx
+        ctx.close()
+
+
+@pytest.fixture(scope="module")
+def page(server, api, browser_ctx):
+    pg = browser_ctx.new_page()
+    pg.set_default_timeout(90_000)
+    pg.add_init_script(RECORD_UPLOT_TEXT)
+    pg.goto(server.view_url)
+    pg.wait_for_selector("canvas", timeout=60_000)
+    pg.get_by_role("button", name="Clear marks").wait_for(state="visible", timeout=60_000)
+    yield pg
+    pg.close()
+
+
+def _t(api) -> float:
+    return api.get("/api/health").json()["t"]
+
+
+def _desired(api) -> np.ndarray:
+    return np.array([j["desired"] for j in api.get("/api/state").json()["joints"]])
+
+
+def _tab(page, name: str) -> None:
+    page.get_by_role("tab", name=name).click()
+
+
+def test_stop_banner_refusal_clear_and_the_pose_holds(page, api):
+    robot = {j["name"]: j["id"] for j in api.get("/api/robot").json()["joints"]}
+    # Waving (started under `monitor`: a motion's onset trips the paper's thresholds),
+    # so that "the pose holds after the clear" means the wave did not resume.
+    assert api.post("/api/motion", json={"name": "wave"}).status_code == 200
+    t0 = _t(api)
+    wait_for(lambda: _t(api) > t0 + 1.0, timeout=30)
+    assert api.put("/api/config", json={"policy": "stop"}).status_code == 200
+    try:
+        assert api.post("/api/hits", json={"link": WRIST, "intensity": "hard"}).status_code == 200
+        h = wait_for(lambda: (x := api.get("/api/health").json())["reaction"]["latched"] and x)
+        joints = h["reaction"]["stop"]["joints"]
+        banner = page.locator("#jg-banner[data-state='stop'] >> visible=true").first
+        banner.wait_for(state="visible", timeout=30_000)
+        text = banner.inner_text()
+        assert "PROTECTIVE STOP" in text and f"{joints[0]} (ID {robot[joints[0]]})" in text
+        assert re.search(r"t = \d+\.\d\d s", text) and "event #" in text
+        # The banner is drawn across the top of the view: red pixels there.
+        box = page.evaluate(BANNER_BOX)
+        assert box and box["width"] > 0.9 * VIEWPORT["width"] and box["y"] <= 1
+
+        dismiss_notifications(page)  # toasts stack over the top-left corner
+
+        def top_red():
+            img = shot(page)[int(box["y"]) + 2 : int(box["y"] + box["height"]) - 2, 20:600]
+            r, g, b = (img[..., k].astype(int) for k in range(3))
+            return ((r > 170) & (g < 60) & (b < 80)).mean() > 0.5
+
+        wait_for(top_red, timeout=30, every=0.3, what="the red banner's pixels")
+
+        # Latched: a motion is refused, in the API (409 with the reason) and in the page.
+        r = api.post("/api/motion", json={"name": "wave"})
+        assert r.status_code == 409 and "protective stop" in r.json()["detail"]
+        dismiss_notifications(page)
+        _tab(page, "Control")
+        page.get_by_role("button", name="Run this motion").click()
+        alert = page.get_by_role("alert").filter(has_text="protective stop")
+        alert.first.wait_for(state="visible", timeout=30_000)
+        assert "refused" in alert.first.inner_text()
+
+        # Clear it in the page once the hit is over: one clear is enough (the policy is
+        # still `stop`), and the robot keeps its pose instead of resuming a motion.
+        wait_for(lambda: not any(e["open"] for e in api.get("/api/events").json()), timeout=20)
+        dismiss_notifications(page)
+        page.get_by_role("button", name="Clear protective stop").click()
+        wait_for(lambda: not api.get("/api/health").json()["stop_latched"], timeout=20)
+        page.locator("#jg-banner[data-state='cleared'] >> visible=true").first.wait_for()
+        first, t1 = _desired(api), _t(api)
+        wait_for(lambda: _t(api) > t1 + 1.0, timeout=30)
+        assert np.abs(_desired(api) - first).max() < 1e-3  # still holding, no wave
+        assert not api.get("/api/health").json()["stop_latched"]
+    finally:
+        api.put("/api/config", json=QUIET)
+        api.post("/api/stop/clear")
+        api.post("/api/motion", json={"name": "idle"})
+
+
+def test_plot_tick_labels_differ_and_carry_units(page, api):
+    _tab(page, "Plots")
+    page.locator(".uplot").first.wait_for(state="visible", timeout=30_000)
+    # A hit gives every chart a signal with a range (so ticks cannot all read "0").
+    api.post("/api/hits", json={"link": WRIST, "intensity": "hard"})
+
+    def numeric_labels():
+        texts = page.evaluate("Array.from(window.__jgPlotText || [])")
+        nums = {t for t in texts if re.fullmatch(r"[−-]?\d+(\.\d+)?", t.strip())}
+        return nums if len(nums) >= 4 else None
+
+    labels = wait_for(numeric_labels, timeout=40, every=0.5, what="plot tick labels")
+    assert len(labels) >= 4, labels
+    titles = page.locator(".uplot .u-title").all_inner_texts()
+    assert any(re.search(r"\((µrad|mrad|rad)\)", t) for t in titles), titles
+    assert any("N·m/s" in t for t in titles), titles
+    texts = page.evaluate("Array.from(window.__jgPlotText || [])")
+    assert "session time (s)" in texts
+
+
+def test_event_log_row_names_the_joints_and_the_peak_force(page, api):
+    before = {h["hit_id"] for h in api.get("/api/hits").json()}
+    api.post("/api/hits", json={"link": WRIST, "intensity": "hard"})
+
+    def done_hit():
+        new = [h for h in api.get("/api/hits").json() if h["hit_id"] not in before]
+        return new[0] if new and new[0]["status"] == "done" else None
+
+    hit = wait_for(done_hit, timeout=20, what="the hit done")
+
+    def event():
+        evs = [e for e in api.get("/api/events").json() if e.get("hit_id") == hit["hit_id"]]
+        return evs[0] if evs and not evs[0]["open"] else None
+
+    ev = wait_for(event, timeout=30, what="a closed event matched to the hit")
+    names = {j["id"]: j["name"] for j in api.get("/api/robot").json()["joints"]}
+    dismiss_notifications(page)
+    _tab(page, "Control")
+    page.get_by_role("button", name="Open the event log (wide)").click()
+    rows = page.locator(f"#jg-events tr[data-event='{ev['event_id']}'] >> visible=true")
+    row = rows.first
+    row.wait_for(state="visible", timeout=30_000)
+    text = row.inner_text()
+    first = ev["joints"][0]
+    assert f"{names[first['id']]} (ID {first['id']})" in text, text
+    assert f"peak force {hit['peak_force']:.0f} N" in text, text
+    assert f"hit #{hit['hit_id']}" in text and "unplanned" in text
+    assert re.search(r"\+\d+ ms", text) and re.search(r"\d+ ms|open", text)
+    page.get_by_role("button", name="Close the event log").click()
+
+
+def test_planned_contact_is_drawn_in_its_own_colour(page, api):
+    dismiss_notifications(page)
+    _tab(page, "Control")
+    page.get_by_text("Planned contact", exact=True).click()
+    # viser's text input has no id for its label: find it next to the label.
+    label = "//label[normalize-space()='joints (e.g. 13, r_arm_wr_p)']"
+    field = page.locator(f"xpath={label}/ancestor::div[.//input][1]//input").first
+    assert field.input_value() == ""  # no pre-filled joints to declare by accident
+    field.fill("r_arm_sh_p2")
+    dur = page.get_by_label("duration (s)")
+    dur.fill("600")
+    dur.press("Tab")
+    page.get_by_role("button", name="Declare expected contact").click()
+    wait_for(
+        lambda: (
+            "planned contact declared" in page.get_by_text("marked links · ").first.inner_text()
+        ),
+        timeout=30,
+        what="the view marking the planned link",
+    )
+    dismiss_notifications(page)
+    scene = Scene(api, VIEWPORT["width"], VIEWPORT["height"])
+    xy = scene.pixel(scene.link_centre("r_arm_sh_p2_link"))
+
+    def teal():
+        img = shot(page)
+        x, y = int(xy[0]), int(xy[1])
+        p = img[y - 5 : y + 6, x - 5 : x + 6].astype(int)
+        r, g, b = p[..., 0], p[..., 1], p[..., 2]
+        return ((b - r > 50) & (g - r > 40) & (r < 200)).mean() > 0.4
+
+    wait_for(teal, timeout=30, every=0.3, what="teal (planned) pixels on the upper arm")
+
+
+def test_refused_settings_revert_in_the_page(page, api):
+    dismiss_notifications(page)
+    _tab(page, "Settings")
+    before = api.get("/api/config").json()
+    field = page.get_by_label("Hampel window Ws (samples)")
+    field.fill("8")  # must be odd
+    field.press("Tab")
+    alert = page.get_by_role("alert").filter(has_text="hampel_window")
+    alert.first.wait_for(state="visible", timeout=30_000)
+    wait_for(lambda: field.input_value() == str(before["hampel_window"]), timeout=20)
+    assert api.get("/api/config").json()["hampel_window"] == before["hampel_window"]
+    if "mode" not in before:
+        return
+    # A dropdown refused (a residual mode needs calibrated thresholds) reverts too.
+    if before.get("residual_threshold") is not None:
+        pytest.skip("thresholds calibrated: the residual mode would be accepted")
+    dismiss_notifications(page)
+    mode = page.get_by_label("detection mode")
+    mode.click()
+    page.get_by_role("option", name="residual", exact=True).click()
+    page.get_by_role("alert").filter(has_text="residual").first.wait_for(state="visible")
+    wait_for(lambda: mode.input_value() == before["mode"], timeout=20, what="mode reverted")
+    assert api.get("/api/config").json()["mode"] == before["mode"]
+
+
+def test_docs_load_with_no_outside_request(server, browser_ctx):
+    outside: list[str] = []
+
+    def route(r):
+        host = urlparse(r.request.url).hostname or ""
+        if host in ("127.0.0.1", "localhost", "::1"):
+            r.continue_()
+        else:
+            outside.append(r.request.url)
+            r.abort()
+
+    pg = browser_ctx.new_page()
+    try:
+        pg.route("**/*", route)
+        pg.goto(server.url + "/docs")
+        pg.locator(".swagger-ui .info .title").wait_for(state="visible", timeout=60_000)
+        assert "jointguard" in pg.locator(".swagger-ui .info .title").inner_text()
+        pg.locator(".opblock").first.wait_for(state="visible", timeout=30_000)
+        pg.goto(server.url + "/redoc")
+        pg.locator("h1", has_text="jointguard").first.wait_for(state="visible", timeout=60_000)
+        assert pg.locator("[data-section-id]").count() > 3  # the endpoints rendered
+    finally:
+        pg.close()
+    # ReDoc's footer logo (a CDN URL) is stopped by the pages' own CSP before the network.
+    assert outside == [], outside

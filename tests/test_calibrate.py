@@ -1,0 +1,67 @@
+"""`jointguard calibrate`: fitted thresholds in a settings file that the monitor takes."""
+
+import argparse
+
+import numpy as np
+
+from app.calibrate import add_calibrate_arguments, run_calibrate, simulate_run
+from app.settings import load_settings
+from detector import DetectorConfig, detect
+from sim import robot
+
+
+def _args(*argv):
+    p = argparse.ArgumentParser()
+    add_calibrate_arguments(p)
+    return p.parse_args(list(argv))
+
+
+def test_calibrate_writes_settings_that_keep_a_held_out_run_quiet(tmp_path, capsys):
+    out = tmp_path / "residual.toml"
+    argv = ["--out", str(out), "--seeds", "1", "--motions", "idle,wave,teleop"]
+    assert run_calibrate(_args(*argv, "--seconds", "3", "--teleop-seconds", "4")) == 0
+    assert "wrote" in capsys.readouterr().out
+    settings = load_settings(out)
+    cfg = DetectorConfig(**settings.detector)
+    assert cfg.mode == "residual" and len(cfg.residual_threshold) == 29
+    assert min(cfg.residual_threshold) >= 0.1  # the floor
+    # The servo gate is fitted: the law's gains come out near the servo classes' own.
+    assert cfg.residual_median == 1 and cfg.residual_gate is not None
+    kp = np.array(cfg.residual_servo_kp)
+    nominal = np.array([j.servo_class.kp for j in robot.JOINTS])
+    assert np.abs(kp / nominal - 1).max() < 0.1
+    # Held out: another seed, contact-free waving.
+    run = simulate_run("wave", seed=42, seconds=3.0)
+    series = detect(
+        run["q"],
+        run["qd"],
+        run["tau"],
+        run["q_des"],
+        cfg,
+        momentum=run["momentum"],
+        beta=run["beta"],
+    )
+    assert not series.collision[125:].any()
+    assert np.abs(series.residual[125:]).max() > 0  # the residual did run
+    # The same thresholds at a tenth: the moving arm's model error shows (the test can fail).
+    tight = cfg.replace(residual_margin=0.1)
+    loud = detect(
+        run["q"],
+        run["qd"],
+        run["tau"],
+        run["q_des"],
+        tight,
+        momentum=run["momentum"],
+        beta=run["beta"],
+    )
+    assert loud.collision[125:].any()
+
+
+def test_calibrate_refuses_bad_options(tmp_path, capsys):
+    out = tmp_path / "x.toml"
+    assert run_calibrate(_args("--out", str(out), "--motions", "moonwalk")) == 2
+    assert "unknown motion 'moonwalk'" in capsys.readouterr().err
+    assert run_calibrate(_args("--out", str(out), "--median", "4")) == 2
+    assert "residual_median must be an odd" in capsys.readouterr().err
+    assert run_calibrate(_args("--out", str(out), "--seconds", "0")) == 2
+    assert not out.exists()

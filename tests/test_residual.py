@@ -1,0 +1,278 @@
+"""The momentum observer (detector/residual.py) and its detector modes, on constructed data."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from detector import Detector, DetectorConfig, detect
+from detector.residual import ResidualObserver, residual_series
+
+DT = 0.008
+
+
+def _stream(tau, p, beta, gain, median):
+    obs = ResidualObserver(tau.shape[1], gain, median, DT)
+    rs, vs = zip(*(obs.step(tau[k], p[k], beta[k]) for k in range(len(tau))))
+    return np.array(rs), np.array(vs)
+
+
+def _constant_push(n_cycles=400, n=3, t_on=200, ext=(2.0, -1.0, 0.0)):
+    """A joint-space system driven by tau and an external torque from cycle `t_on`:
+    p_k - p_{k-1} = (tau_k + ext_k - beta_k) dt exactly."""
+    rng = np.random.default_rng(0)
+    tau = rng.normal(0, 1, (n_cycles, n))
+    beta = rng.normal(0, 1, (n_cycles, n))
+    ext_arr = np.zeros((n_cycles, n))
+    ext_arr[t_on:] = ext
+    p = np.cumsum((tau + ext_arr - beta) * DT, axis=0)
+    return tau, p, beta, ext_arr
+
+
+def test_residual_estimates_the_external_torque():
+    tau, p, beta, ext = _constant_push()
+    r, valid = residual_series(tau, p, beta, gain=50.0, median=1, dt=DT)
+    assert valid[1:].all()
+    # Before the push: zero up to rounding; after 0.2 s (10 time constants): the push itself.
+    assert np.abs(r[:200]).max() < 1e-9
+    np.testing.assert_allclose(r[-1], ext[-1], atol=1e-3)
+    # First-order response: 1 - exp(-K t) of the step after one cycle.
+    assert r[200, 0] == pytest.approx(2.0 * (1 - math.exp(-50 * DT)), rel=1e-9)
+
+
+def _ramp(n_cycles=400, n=3, t_on=200):
+    """Smooth (monotone) torque and beta, a unit push from `t_on`: the median of any
+    window is its centre sample."""
+    k = np.arange(n_cycles)[:, None]
+    tau = 0.01 * k * np.arange(1, n + 1)
+    beta = 0.5 + 0.002 * k
+    ext = (k >= t_on) * 1.0
+    p = np.cumsum((tau + ext - beta) * DT, axis=0)
+    return tau, p, beta
+
+
+def test_median_removes_a_single_glitch_and_delays_by_half_the_window():
+    tau, p, beta = _ramp()
+    glitchy = tau.copy()
+    glitchy[100, 1] += 30.0
+    r1, _ = residual_series(glitchy, p, beta, 50.0, 1, DT)
+    r3, _ = residual_series(glitchy, p, beta, 50.0, 3, DT)
+    assert np.abs(r1[:200, 1]).max() > 5  # no median: the glitch reaches r
+    assert np.abs(r3[:200]).max() < 0.05  # median 3: gone (the ramp's next sample stands in)
+    # Two glitches in a row need a median of 5.
+    glitchy[101, 1] += 30.0
+    r3, _ = residual_series(glitchy, p, beta, 50.0, 3, DT)
+    r5, _ = residual_series(glitchy, p, beta, 50.0, 5, DT)
+    assert np.abs(r3[:200, 1]).max() > 5 and np.abs(r5[:200]).max() < 0.05
+    # The residual at step k is the undelayed one of cycle k - (w - 1) / 2.
+    r1, _ = residual_series(tau, p, beta, 50.0, 1, DT)
+    r5, _ = residual_series(tau, p, beta, 50.0, 5, DT)
+    np.testing.assert_allclose(r5[5:], r1[3:-2], atol=1e-9)
+    assert r1[-1] == pytest.approx([1.0] * 3, abs=1e-6)
+
+
+finite_or_not = st.one_of(
+    st.floats(-50, 50, allow_nan=False, width=64), st.sampled_from([np.nan, np.inf, -np.inf])
+)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    data=arrays(
+        np.float64,
+        st.tuples(st.integers(1, 30), st.just(6), st.integers(1, 3)),
+        elements=finite_or_not,
+    ),
+    median=st.sampled_from([1, 3]),
+)
+def test_gated_streaming_equals_batch_bit_for_bit(data, median):
+    tau, p, beta, q, qd, q_des = (data[:, i] for i in range(6))
+    n = tau.shape[1]
+    gate, kp, kv = np.full(n, 5.0), np.full(n, 2.0), np.full(n, 0.5)
+    obs = ResidualObserver(n, 50.0, median, DT, gate, kp, kv)
+    rs = np.array(
+        [obs.step(tau[k], p[k], beta[k], q[k], qd[k], q_des[k])[0] for k in range(len(tau))]
+    )
+    rb, _ = residual_series(tau, p, beta, 50.0, median, DT, gate, kp, kv, None, q, qd, q_des)
+    np.testing.assert_array_equal(rs, rb)
+    assert np.isfinite(rb).all()
+
+
+def test_servo_gate_removes_glitches_without_delay_but_not_a_pinned_servo():
+    tau, p, beta = _ramp()
+    n = tau.shape[1]
+    # A servo law that explains the ramp exactly: kp (q_des - q) with q = 0, kv = 0.
+    q, qd, q_des = np.zeros_like(tau), np.zeros_like(tau), tau / 100.0
+    gate, kp, kv = np.full(n, 1.0), np.full(n, 100.0), np.zeros(n)
+    args = (50.0, 1, DT, gate, kp, kv, None, q, qd, q_des)
+    clean, _ = residual_series(tau, p, beta, *args)
+    glitchy = tau.copy()
+    glitchy[100, 1] += 30.0
+    glitchy[150:152, 2] -= 20.0  # two in a row
+    r, _ = residual_series(glitchy, p, beta, *args)
+    np.testing.assert_allclose(r, clean, atol=1e-9)
+    np.testing.assert_allclose(clean[250:], residual_series(tau, p, beta, 50.0, 1, DT)[0][250:])
+    # Pinned at a torque limit: the reading leaves the law smoothly; it is kept, not replaced.
+    pinned = tau.copy()
+    pinned[300:, 0] = pinned[300, 0]
+    r, _ = residual_series(pinned, p, beta, *args)
+    ref, _ = residual_series(pinned, p, beta, 50.0, 1, DT)
+    np.testing.assert_array_equal(r[:, 0], ref[:, 0])
+    # With the servo's torque limit the law itself is pinned: a glitch on top is removed.
+    limit = np.full(n, np.inf)
+    limit[0] = abs(pinned[300, 0])
+    pinned[350, 0] += 10.0
+    lim_args = (50.0, 1, DT, gate, kp, kv, limit, q, qd, q_des)
+    r, _ = residual_series(pinned, p, beta, *lim_args)
+    ref_r, _ = residual_series(
+        np.where(np.arange(400)[:, None] == 350, pinned - [10, 0, 0], pinned), p, beta, 50.0, 1, DT
+    )
+    np.testing.assert_allclose(r[:, 0], ref_r[:, 0], atol=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    data=arrays(
+        np.float64,
+        st.tuples(st.integers(1, 40), st.just(3), st.integers(1, 4)),
+        elements=finite_or_not,
+    ),
+    gain=st.floats(1.0, 500.0),
+    median=st.sampled_from([1, 3, 5]),
+)
+def test_streaming_equals_batch_bit_for_bit(data, gain, median):
+    tau, p, beta = data[:, 0], data[:, 1], data[:, 2]
+    rs, vs = _stream(tau, p, beta, gain, median)
+    rb, vb = residual_series(tau, p, beta, gain, median, DT)
+    np.testing.assert_array_equal(rs, rb)
+    np.testing.assert_array_equal(vs, vb)
+    assert np.isfinite(rb).all()  # the state never holds a NaN
+
+
+def test_non_finite_input_holds_the_joint_and_does_not_poison_it():
+    tau, p, beta, _ = _constant_push()
+    bad = p.copy()
+    bad[150, 0] = np.nan
+    r, valid = residual_series(tau, bad, beta, 50.0, 3, DT)
+    ref, _ = residual_series(tau, p, beta, 50.0, 3, DT)
+    assert not valid[151, 0] and valid[151, 1:].all()  # centre of the step-151 window
+    assert r[151, 0] == r[150, 0]  # held
+    np.testing.assert_array_equal(r[:, 1:], ref[:, 1:])  # other joints untouched
+    assert np.isfinite(r).all()
+    # After the gap the joint tracks again: the push is estimated as without the gap.
+    np.testing.assert_allclose(r[-1, 0], ref[-1, 0], atol=1e-6)
+
+
+THR = (1.0, 1.0, 1.0)
+
+
+def _signals(n_cycles=120, n=3):
+    rng = np.random.default_rng(4)
+    q = rng.normal(0, 1e-3, (n_cycles, n))
+    return q, q * 0, rng.normal(0, 0.01, (n_cycles, n)), q.copy()
+
+
+def test_residual_mode_flags_a_push_and_streaming_matches_detect():
+    tau, p, beta, _ = _constant_push(n_cycles=120, t_on=80, ext=(3.0, 0.0, 0.0))
+    q, qd, _, q_des = _signals()
+    cfg = DetectorConfig(mode="residual", residual_threshold=THR, residual_median=3)
+    det = Detector(cfg, n_joints=3)
+    outs = [
+        det.step(q[k], qd[k], tau[k], q_des[k], momentum=p[k], beta=beta[k]) for k in range(120)
+    ]
+    series = detect(q, qd, tau, q_des, cfg, momentum=p, beta=beta)
+    for key in ("residual", "residual_flag", "collision", "fault"):
+        np.testing.assert_array_equal(
+            np.array([getattr(o, key) for o in outs]), getattr(series, key)
+        )
+    assert not series.collision[:81].any()
+    assert series.collision[85:, 0].all() and not series.collision[:, 1:].any()
+    # The margin is the knob: 4 x the threshold is never reached by a 3 N·m push.
+    quiet = detect(q, qd, tau, q_des, cfg.replace(residual_margin=4.0), momentum=p, beta=beta)
+    assert not quiet.collision.any()
+
+
+def test_fusion_modes():
+    tau, p, beta, _ = _constant_push(n_cycles=120, t_on=80, ext=(3.0, 0.0, 0.0))
+    q, qd, _, q_des = _signals()
+    base = DetectorConfig(residual_threshold=THR, fusion="any")
+    cond = detect(q, qd, tau, q_des, base).collision
+    res = detect(q, qd, tau, q_des, base.replace(mode="residual"), momentum=p, beta=beta)
+    either = detect(q, qd, tau, q_des, base.replace(mode="either"), momentum=p, beta=beta)
+    both = detect(q, qd, tau, q_des, base.replace(mode="both"), momentum=p, beta=beta)
+    ready = res.ready[:, None]
+    np.testing.assert_array_equal(either.collision, (cond | res.residual_flag) & ready)
+    np.testing.assert_array_equal(both.collision, cond & res.residual_flag & ready)
+    assert cond.any() and res.collision.any()
+
+
+def test_conditions_mode_ignores_momentum_and_keeps_the_preset():
+    q, qd, tau, q_des = _signals()
+    plain = detect(q, qd, tau, q_des)
+    with_terms = detect(q, qd, tau, q_des, momentum=np.full_like(q, np.nan), beta=q)
+    for key in ("collision", "conditions", "values", "fault"):
+        np.testing.assert_array_equal(getattr(plain, key), getattr(with_terms, key))
+    assert not plain.residual.any() and not plain.residual_flag.any()
+
+
+def test_residual_mode_needs_momentum_and_beta():
+    cfg = DetectorConfig(mode="residual", residual_threshold=THR)
+    det = Detector(cfg, n_joints=3)
+    z = np.zeros(3)
+    with pytest.raises(ValueError, match="momentum is required"):
+        det.step(z, z, z, z)
+    with pytest.raises(ValueError, match="beta must have shape"):
+        det.step(z, z, z, z, momentum=z, beta=np.zeros(4))
+    with pytest.raises(ValueError, match="momentum"):
+        detect(np.zeros((5, 3)), *(np.zeros((5, 3)),) * 3, cfg)
+    with pytest.raises(ValueError, match="3 entries but the detector has 4 joints"):
+        Detector(cfg, n_joints=4)
+    with pytest.raises(ValueError, match="3 entries but the detector has 4 joints"):
+        Detector(DetectorConfig(), n_joints=4).reconfigure(cfg)
+
+
+@pytest.mark.parametrize(
+    "kw, needle",
+    [
+        ({"mode": "fused"}, "mode must be one of"),
+        ({"mode": "residual"}, "residual_threshold is required"),
+        ({"residual_gain": 0}, "residual_gain must be > 0"),
+        ({"residual_gain": 1e5}, "residual_gain must be at most"),
+        ({"residual_margin": -1}, "residual_margin must be > 0"),
+        ({"residual_median": 4}, "residual_median must be an odd"),
+        ({"residual_median": 11}, "residual_median must be an odd"),
+        ({"residual_threshold": "1,2"}, "residual_threshold must be a list"),
+        ({"residual_threshold": [1, -2]}, "residual_threshold must be > 0"),
+        ({"residual_threshold": [1, float("nan")]}, "residual_threshold must be finite"),
+        ({"residual_threshold": []}, "residual_threshold must have 1 to 1024"),
+        ({"residual_gate": [1.0]}, "residual_gate needs residual_servo_kp"),
+        (
+            {"residual_gate": [1.0], "residual_servo_kp": [1, 2], "residual_servo_kv": [1]},
+            "must have as many entries",
+        ),
+        ({"residual_servo_kp": ["x"]}, "residual_servo_kp must be a number"),
+    ],
+)
+def test_config_validation_names_the_field(kw, needle):
+    with pytest.raises(ValueError, match=needle):
+        DetectorConfig(**kw)
+
+
+def test_config_round_trips_and_live_reconfigure_keeps_the_observer():
+    cfg = DetectorConfig(mode="either", residual_threshold=(0.5, 1.0, 2.0))
+    assert DetectorConfig.from_dict(cfg.to_dict()) == cfg
+    assert cfg.to_dict()["residual_threshold"] == [0.5, 1.0, 2.0]
+    tau, p, beta, _ = _constant_push(n_cycles=120, t_on=60)
+    q, qd, _, q_des = _signals()
+    ref = Detector(cfg, n_joints=3)
+    live = Detector(cfg.replace(residual_gain=20.0), n_joints=3)
+    for k in range(120):
+        if k == 30:
+            live.reconfigure(cfg)  # the gain changes, the observer state is kept
+        a = ref.step(q[k], qd[k], tau[k], q_des[k], momentum=p[k], beta=beta[k])
+        b = live.step(q[k], qd[k], tau[k], q_des[k], momentum=p[k], beta=beta[k])
+    assert np.isfinite(b.residual).all()
+    np.testing.assert_allclose(a.residual, b.residual, atol=1e-3)  # converged to the same push

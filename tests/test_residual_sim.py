@@ -1,0 +1,201 @@
+"""The momentum residual on the real simulator: perturbed MuJoCo model, observer, monitor."""
+
+import tomllib
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from app.calibrate import simulate_run
+from detector import DetectorConfig, detect
+from detector.residual import residual_series
+from sim import SimConfig, Simulator, robot
+from sim.dynamics import (
+    DynamicsModel,
+    MomentumTerms,
+    PerturbConfig,
+    contact_jacobian_torque,
+    offline_terms,
+    sole_wrenches,
+)
+
+SHIPPED = Path(__file__).resolve().parent.parent / "configs" / "residual.toml"
+ARM = [robot.JOINT_IDS.index(i) for i in (1, 3, 5, 7)]  # right shoulder and elbow
+
+
+def _arrays(samples):
+    return {k: np.array([getattr(s, k) for s in samples]) for k in ("q", "qd", "tau", "q_des")}
+
+
+@pytest.fixture(scope="module")
+def dyn():
+    return DynamicsModel()
+
+
+@pytest.fixture(scope="module")
+def free_runs():
+    """Contact-free wave and teleop, 3 s each after the warm-up (seed 7)."""
+    return {m: simulate_run(m, seed=7, seconds=3.0) for m in ("wave", "teleop")}
+
+
+def test_the_model_is_perturbed_by_10_to_20_percent(dyn):
+    true = Simulator(SimConfig()).model
+    for name in ("r_arm_el_y_link", "pelvis_link", "r_leg_kn_p_link"):
+        ratio = dyn.model.body(name).mass[0] / true.body(name).mass[0]
+        assert 0.1 - 1e-9 <= abs(ratio - 1) <= 0.2 + 1e-9
+    for f in (dyn.damping_factor, dyn.armature_factor, dyn.inertia_factor):
+        assert ((np.abs(f - 1) >= 0.1 - 1e-12) & (np.abs(f - 1) <= 0.2 + 1e-12)).all()
+    # Fixed by its own seed, not by the simulator's.
+    assert np.array_equal(DynamicsModel().mass_factor, dyn.mass_factor)
+    assert not np.array_equal(
+        DynamicsModel(perturb=PerturbConfig(seed=1)).mass_factor, dyn.mass_factor
+    )
+
+
+def test_exact_model_balances_the_true_dynamics():
+    """With the exact model and true signals, ṗ = τ − β holds to the servo-lag residue."""
+    s = Simulator(SimConfig(seed=1, motion="wave"))
+    terms = MomentumTerms(DynamicsModel(perturb=PerturbConfig(spread=(0.0, 0.0))))
+    p, b, tau = [], [], []
+    for _ in range(250):
+        s.step()
+        q, qd, t = s.true_state()
+        pk, bk = terms.step(q, qd)
+        p.append(pk), b.append(bk), tau.append(t)
+    p, b, tau = map(np.array, (p, b, tau))
+    e = (p[126:] - p[125:-1]) / 0.008 - tau[126:] + b[126:]
+    assert np.abs(e).max() < 1.0  # N·m, while the elbow's torque swings by several N·m
+    assert np.ptp(tau[125:, robot.JOINT_IDS.index(7)]) > 2.0
+
+
+def test_residual_is_small_in_free_motion_and_rises_on_a_hit(dyn, free_runs):
+    quiet = np.zeros(len(robot.JOINTS))
+    for run in free_runs.values():
+        r, _ = residual_series(run["tau"], run["momentum"], run["beta"], 50.0, 5, 0.008)
+        quiet = np.maximum(quiet, np.abs(r[125:]).max(axis=0))
+    assert quiet.max() < 2.5  # N·m: the perturbed model's error while moving, teleop included
+    s = Simulator(SimConfig(seed=7, motion="wave"))
+    s.hit("r_arm_wr_p_link", intensity="medium", at=1.5)
+    x = _arrays(s.run(2.2))
+    p, b = offline_terms(x, model=dyn)
+    r, _ = residual_series(x["tau"], p, b, 50.0, 5, 0.008)
+    t_c = s.hits[0].t_contact
+    window = slice(round(t_c / 0.008), round((t_c + 0.1) / 0.008))
+    peak = np.abs(r[window]).max(axis=0)
+    assert (peak[ARM] > 3 * np.maximum(quiet[ARM], 0.3)).sum() >= 2
+    assert peak[ARM].max() > 5.0
+
+
+def test_shipped_calibration_flags_a_light_hit_and_nothing_else(dyn):
+    det = tomllib.loads(SHIPPED.read_text())["detector"]
+    cfg = DetectorConfig(**det)
+    s = Simulator(SimConfig(seed=8, motion="wave"))
+    s.hit("r_arm_wr_p_link", intensity="light", at=2.0)
+    x = _arrays(s.run(2.6))
+    p, b = offline_terms(x, model=dyn)
+    out = detect(x["q"], x["qd"], x["tau"], x["q_des"], cfg, momentum=p, beta=b)
+    t = np.array([(k + 1) * 0.008 for k in range(len(x["q"]))])
+    t_c = s.hits[0].t_contact
+    assert not out.collision[t < t_c].any()  # 2 s of waving: no false flag
+    hit = out.collision[(t >= t_c) & (t < t_c + 0.1)]
+    assert hit[:, ARM].any()
+
+
+def test_streaming_source_terms_equal_offline_terms_from_the_recorded_joints():
+    from app.sources import SimSource
+
+    src = SimSource(seed=4)
+    src.simulator.set_motion("twist")
+    src.set_dynamics(True)
+    cycles = [src.next_cycle() for _ in range(150)]
+    keys = ("q", "qd", "q_des", "momentum", "beta")
+    x = {k: np.array([getattr(c, k) for c in cycles]) for k in keys}
+    p, b = offline_terms(x)
+    np.testing.assert_array_equal(p, x["momentum"])
+    np.testing.assert_array_equal(b, x["beta"])
+    src.set_dynamics(False)
+    assert src.next_cycle().momentum is None
+
+
+def test_session_runs_the_residual_mode_live():
+    from polling import wait_for
+
+    from app.session import Session
+    from app.settings import AppSettings
+
+    det = tomllib.loads(SHIPPED.read_text())["detector"]
+    settings = AppSettings(fast=True, headless=True, seed=3, detector=det)
+    with Session(settings) as session:
+        c = wait_for(lambda: (x := session.latest_cycle()) is not None and x.t > 1.0 and x)
+        assert np.abs(c.out.residual).max() > 0 and not c.out.collision.any()
+        assert session._source.wants_dynamics
+        session.set_config({"mode": "conditions"})
+        assert not session._source.wants_dynamics
+        session.set_config({"mode": "either"})
+        assert session._source.wants_dynamics
+
+
+def test_contact_jacobian_torque():
+    s = Simulator(SimConfig())
+    s.step()
+    m, d = s.model, s.data
+    chest = m.body("chest_link").id
+    point = d.xipos[chest]
+    # A force through the torso's yaw axis: no joint can feel it on the mounted robot.
+    jt = contact_jacobian_torque(m, d, "chest_link", point, np.array([-50.0, 0.0, 0.0]))
+    assert np.abs(jt).max() < 1e-6 * 50
+    wrist = m.body("r_arm_wr_p_link").id
+    jt = contact_jacobian_torque(m, d, wrist, d.xipos[wrist], np.array([0.0, 50.0, 0.0]))
+    chain = {
+        robot.joint_by_link(x).id
+        for x in robot.chain_links("r_arm_wr_p_link")
+        if robot.joint_by_link(x)
+    }
+    ids = np.array(robot.JOINT_IDS)
+    assert np.abs(jt[~np.isin(ids, list(chain))]).max() == 0
+    assert np.abs(jt).max() > 5
+
+
+def test_free_standing_robot_ground_reaction_is_compensated():
+    s = Simulator(SimConfig(seed=2, mounted=False, motion="squat"))
+    terms = MomentumTerms(DynamicsModel(mounted=False))
+    terms_raw = MomentumTerms(DynamicsModel(mounted=False))
+    rows, raw = [], []
+    for _ in range(500):
+        x = s.step()
+        w = sole_wrenches(s.model, s.data)
+        args = (x.q, x.qd, s.data.qpos[:7], s.data.qvel[:6])
+        rows.append((x.tau, *terms.step(*args, w)))
+        raw.append(terms_raw.step(*args, None))
+    total = mujoco.mj_getTotalmass(s.model) - 0.5 * s.cfg.n_mallets
+    assert w[:, 2].sum() == pytest.approx(total * 9.81, rel=0.25)  # the soles carry the robot
+    tau, p, b = (np.array(v) for v in zip(*rows))
+    r, _ = residual_series(tau, p, b, 50.0, 5, 0.008)
+    p0, b0 = (np.array(v) for v in zip(*raw))
+    r0, _ = residual_series(tau, p0, b0, 50.0, 5, 0.008)
+    legs = [i for i, j in enumerate(robot.JOINTS) if "_leg_" in j.name]
+    assert np.abs(r[150:, legs]).max() < 3.0
+    assert np.abs(r0[150:, legs]).max() > 15.0  # uncompensated: the ground reaction
+    with pytest.raises(ValueError, match="base_qpos and base_qvel"):
+        terms.step(x.q, x.qd)
+
+
+def test_session_refuses_a_residual_mode_it_cannot_feed():
+    from app.errors import InvalidInput
+    from app.replay import ArraySource
+    from app.session import Session
+    from app.settings import AppSettings
+    from app.sources import SimSource
+
+    joints = SimSource(seed=0).joints
+    t = np.arange(1, 51) * 0.008
+    z = np.zeros((50, len(joints)))
+    det = tomllib.loads(SHIPPED.read_text())["detector"]
+    with pytest.raises(InvalidInput, match="cannot compute"):
+        Session(AppSettings(detector=det), source=ArraySource(joints, t, z, z, z, z))
+    session = Session(AppSettings(), source=ArraySource(joints, t, z, z, z, z))
+    with pytest.raises(InvalidInput, match="cannot compute"):
+        session.set_config({"mode": "either", "residual_threshold": [1.0] * len(joints)})
+    with pytest.raises(InvalidInput, match="residual_threshold is required"):
+        Session(AppSettings(fast=True)).set_config({"mode": "residual"})

@@ -1,0 +1,185 @@
+"""The event log: one row per collision event, filterable, in a scrollable table.
+
+Rows say what a supervisor asks of an event, as the paper's tables do: which joints
+(names and IDs) and how long after the hit's first contact each was flagged, how long
+the event lasted, which conditions were violated, whether it was planned, and the hit it
+was matched to with that hit's peak force.
+"""
+
+from __future__ import annotations
+
+import html
+from collections.abc import Mapping, Sequence
+from typing import Any, Literal, get_args
+
+import viser
+
+from ..colors import hex_of
+from ..protocol import JointMeta
+
+EventFilter = Literal["all", "unplanned", "planned", "false alarm", "matched hit"]
+FILTERS: tuple[str, ...] = get_args(EventFilter)
+MAX_ROWS = 200  # newest rows sent to the browser (the whole log is in GET /api/events)
+
+_CSS = (
+    "<style>.jgev{border-collapse:collapse;font:12px system-ui,sans-serif;width:100%}"
+    ".jgev td,.jgev th{padding:2px 5px;border-bottom:1px solid #ddd;text-align:left;"
+    "vertical-align:top}.jgev th{position:sticky;top:0;background:#f2f2f2}"
+    ".jgev .n{text-align:right;white-space:nowrap}"
+    ".jgev .unpl{color:#fff;background:#c8102e;border-radius:3px;padding:0 4px}"
+    f".jgev .pl{{background:{hex_of('planned_hit')};color:#fff;border-radius:3px;padding:0 4px}}"
+    ".jgev .fa{background:#888;color:#fff;border-radius:3px;padding:0 4px}"
+    ".jgev .bits b{color:#c8102e}</style>"
+)
+
+
+def kind_of(ev: Mapping[str, Any]) -> str:
+    """ "planned", "unplanned" (matched to a hit) or "false alarm" (no hit)."""
+    if ev.get("planned"):
+        return "planned"
+    return "unplanned" if ev.get("hit_id") is not None else "false alarm"
+
+
+def keep(ev: Mapping[str, Any], which: str) -> bool:
+    if which == "all":
+        return True
+    if which == "matched hit":
+        return ev.get("hit_id") is not None
+    if which == "unplanned":
+        return not ev.get("planned")
+    return kind_of(ev) == which
+
+
+def _bits(conditions: Sequence[Any]) -> str:
+    return "".join(
+        f"<b>C{k + 1}</b> " if bool(c) else f"<span style='color:#aaa'>C{k + 1}</span> "
+        for k, c in enumerate(list(conditions)[:3])
+    )
+
+
+def event_rows(
+    events: Sequence[Mapping[str, Any]],
+    hits: Sequence[Mapping[str, Any]],
+    joints: Sequence[JointMeta],
+    which: str = "all",
+    limit: int = MAX_ROWS,
+) -> list[str]:
+    """`<tr>` strings, newest event first, of the events passing filter `which`."""
+    by_hit = {h.get("hit_id"): h for h in hits}
+    name_of = {j.id: j.name for j in joints}
+    rows: list[str] = []
+    for ev in reversed(list(events)):
+        if not keep(ev, which):
+            continue
+        hit = by_hit.get(ev.get("hit_id"))
+        t_start = float(ev.get("t_start") or 0.0)
+        t_contact = hit.get("t_contact") if hit else None
+        t0 = float(t_contact) if t_contact is not None else t_start
+        after = "after contact" if t_contact is not None else "after start"
+        t_end = ev.get("t_end")
+        dur = f"{1000 * (float(t_end) - t_start):.0f} ms" if t_end is not None else "open"
+        kind = kind_of(ev)
+        cls = {"planned": "pl", "unplanned": "unpl", "false alarm": "fa"}[kind]
+        lines = []
+        for jj in sorted(ev.get("joints", ()), key=lambda j: j.get("t_first", 0.0)):
+            jid = jj.get("id")
+            name = html.escape(str(name_of.get(jid, "?")))
+            ms = 1000 * (float(jj.get("t_first", t0)) - t0)
+            mark = " <i>(planned)</i>" if jj.get("planned") else ""
+            lines.append(
+                f"{name} (ID {jid}) +{ms:.0f} ms <span class='bits'>"
+                f"{_bits(jj.get('conditions', ()))}</span>{mark}"
+            )
+        if hit:
+            force = float(hit.get("peak_force") or 0.0)
+            cause = (
+                f"hit #{hit.get('hit_id')} on {html.escape(str(hit.get('link')))}, "
+                f"peak force {force:.0f} N"
+            )
+        else:
+            cause = "no hit matched"
+        rows.append(
+            f"<tr data-event='{ev.get('event_id')}' data-kind='{kind}'>"
+            f"<td class='n'>#{ev.get('event_id')}</td><td class='n'>{t_start:.2f} s</td>"
+            f"<td><span class='{cls}'>{kind}</span></td><td class='n'>{dur}</td>"
+            f"<td>{cause}</td><td>{'<br>'.join(lines)}"
+            f"<div style='color:#777'>times {after}</div></td></tr>"
+        )
+        if len(rows) >= limit:
+            break
+    return rows
+
+
+def event_table(
+    events: Sequence[Mapping[str, Any]],
+    hits: Sequence[Mapping[str, Any]],
+    joints: Sequence[JointMeta],
+    which: str = "all",
+    height: str = "55vh",
+) -> str:
+    """The log as a scrollable HTML table (`height`: its CSS max-height)."""
+    rows = event_rows(events, hits, joints, which)
+    total = sum(1 for ev in events if keep(ev, which))
+    if not rows:
+        what = "" if which == "all" else f" ({which})"
+        return f"<p id='jg-events-empty'>No collision events{what} yet.</p>"
+    head = (
+        "<tr><th>#</th><th>start</th><th>kind</th><th>duration</th><th>matched hit</th>"
+        "<th>joints: first flag after the hit's contact · conditions at that flag</th></tr>"
+    )
+    note = (
+        f"<div style='font:11px sans-serif;color:#666'>newest {len(rows)} of {total}"
+        " (all of them: GET /api/events)</div>"
+        if total > len(rows)
+        else ""
+    )
+    return (
+        f"{_CSS}<div id='jg-events' style='max-height:{height};overflow:auto'>"
+        f"<table class='jgev'>{head}{''.join(rows)}</table></div>{note}"
+    )
+
+
+class EventLogWindow:
+    """A wide floating window with the whole log, per browser tab (its own filter)."""
+
+    def __init__(self, client: viser.ClientHandle, joints: Sequence[JointMeta], jump) -> None:
+        self._client, self._joints, self._jump = client, list(joints), jump
+        self._panel = None
+        self._html = None
+        self._filter = None
+        self._last = ""
+
+    @property
+    def is_open(self) -> bool:
+        return self._panel is not None
+
+    def open(self, events, hits) -> None:
+        if self._panel is not None:
+            return
+        gui = self._client.gui
+        panel = gui.add_panel()
+        with panel.add_tab("Event log"):
+            self._filter = gui.add_dropdown("show", FILTERS, initial_value="all")
+            self._event = gui.add_number("event # to plot", 1, min=1, step=1)
+            go = gui.add_button("Plot this event")
+            close = gui.add_button("Close the event log")
+            self._html = gui.add_html(event_table(events, hits, self._joints, "all", "60vh"))
+        self._filter.on_update(lambda _: setattr(self, "_last", ""))  # redrawn next refresh
+        go.on_click(lambda _: self._jump(int(self._event.value)))
+        close.on_click(lambda _: self.close())
+        panel.float(x=10, y=60, width=820, height=480)
+        self._panel = panel
+
+    def refresh(self, events, hits) -> None:
+        """Redraw from the newest events and hits (only if the table changed)."""
+        if self._html is None or self._filter is None:
+            return
+        text = event_table(events, hits, self._joints, str(self._filter.value), "60vh")
+        if text != self._last:
+            self._last = text
+            self._html.content = text
+
+    def close(self) -> None:
+        panel, self._panel, self._html = self._panel, None, None
+        if panel is not None:
+            panel.remove()

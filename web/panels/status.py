@@ -1,0 +1,152 @@
+"""The states a supervisor must see at a glance: the stop / hold banner across the 3D
+view, the colour legend, and loop health against its target rate (pure HTML builders).
+
+The banner and the legend are `position: fixed` HTML placed in the control panel: they
+draw over the canvas, whatever the panel is scrolled to.
+"""
+
+from __future__ import annotations
+
+import html
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from ..colors import MEANING, STATES, hex_of
+from ..protocol import JointMeta, ViewFrame
+
+CLEARED_NOTE_S = 15.0  # s of session time the "stop cleared, holding the pose" note stays
+_BANNER = (
+    "position:fixed;top:0;left:0;right:0;z-index:1;pointer-events:none;"
+    "padding:6px 440px 6px 14px;font:600 17px/1.35 system-ui,sans-serif;color:#fff;"
+    "box-shadow:0 2px 6px rgba(0,0,0,.35)"
+)
+_RED, _AMBER, _BLUE = "#c8102e", "#b35c00", "#2f5f8f"
+
+
+def joint_label(name: str, joints: Sequence[JointMeta]) -> str:
+    """`r_arm_wr_p (ID 21)` for a joint name (the name alone if unknown)."""
+    for j in joints:
+        if j.name == name:
+            return f"{j.name} (ID {j.id})"
+    return name
+
+
+def _joint_list(names: Sequence[str], joints: Sequence[JointMeta], most: int = 6) -> str:
+    shown = [joint_label(n, joints) for n in list(names)[:most]]
+    more = len(names) - len(shown)
+    return html.escape(", ".join(shown) + (f" and {more} more" if more > 0 else ""))
+
+
+def stop_event(f: ViewFrame, t_stop: float) -> Mapping[str, Any] | None:
+    """The unplanned event open at `t_stop` (the one that latched the stop), if listed."""
+    dt = float(f.health.get("control_dt", 0.008) or 0.008)
+    for ev in reversed(list(f.events)[-50:]):
+        t0, t1 = float(ev.get("t_start", 0.0)), ev.get("t_end")
+        if ev.get("planned"):
+            continue
+        if t0 <= t_stop + dt and (t1 is None or float(t1) >= t_stop - dt):
+            return ev
+    return None
+
+
+def banner_html(f: ViewFrame | None, joints: Sequence[JointMeta]) -> str:
+    """The banner across the view: red while a stop is latched (event, joints, time,
+    what is refused), tinted while chains hold, a note after a clear; else empty."""
+    if f is None:
+        return ""
+    r = f.reaction or {}
+    stop = r.get("stop")
+    if f.stop_latched or r.get("latched"):
+        t = float(stop["t"]) if stop else None
+        ev = stop_event(f, t) if t is not None else None
+        when = f"at t = {t:.2f} s ({max(f.t - t, 0):.1f} s ago)" if t is not None else ""
+        what = f" · event #{ev.get('event_id')}" if ev else ""
+        who = f" · joints: {_joint_list(stop['joints'], joints)}" if stop else ""
+        return (
+            f"<div id='jg-banner' data-state='stop' style='{_BANNER};background:{_RED}'>"
+            f"⛔ PROTECTIVE STOP latched {when}{what}{who}<br>"
+            "<span style='font-weight:400;font-size:14px'>Every joint holds its pose. Motions "
+            "and joint targets are refused until an operator clears the stop "
+            "(Control tab: <b>Clear protective stop</b>); the robot then keeps this pose "
+            "until a motion is started.</span></div>"
+        )
+    chains = r.get("chains") or {}
+    if chains:
+        parts = []
+        for chain, info in chains.items():
+            flagged = info.get("flagged") or []
+            by = f", flagged {_joint_list(flagged, joints)}" if flagged else ""
+            parts.append(
+                f"{html.escape(chain.replace('_', ' '))} since t = {info['since']:.2f} s{by}"
+            )
+        return (
+            f"<div id='jg-banner' data-state='hold' style='{_BANNER};background:{_AMBER}'>"
+            f"✋ HOLDING after an unplanned collision: {'; '.join(parts)}<br>"
+            "<span style='font-weight:400;font-size:14px'>Released "
+            f"{html.escape(str(f.config.get('hold_time', '?')))} s after the chain's last "
+            "flag (policy hold).</span></div>"
+        )
+    cleared = r.get("last_cleared")
+    if cleared is not None and 0 <= f.t - float(cleared) < CLEARED_NOTE_S:
+        return (
+            f"<div id='jg-banner' data-state='cleared' style='{_BANNER};background:{_BLUE}'>"
+            f"Stop cleared at t = {float(cleared):.2f} s: the robot holds its pose until a "
+            "motion is started.</div>"
+        )
+    return ""
+
+
+def legend_html() -> str:
+    """The colour legend, fixed to the bottom-left of the view."""
+    items = "".join(
+        f"<div><span style='display:inline-block;width:12px;height:12px;margin-right:5px;"
+        f"vertical-align:-2px;border:1px solid #555;background:{hex_of(s)}'></span>"
+        f"{html.escape(MEANING[s])}</div>"
+        for s in STATES
+    )
+    return (
+        "<div id='jg-legend' style='position:fixed;left:8px;bottom:8px;z-index:4;"
+        "pointer-events:none;background:rgba(255,255,255,.88);border:1px solid #bbb;"
+        "border-radius:4px;padding:4px 8px;font:12px/1.45 system-ui,sans-serif;color:#222'>"
+        f"<b>Link colours</b>{items}"
+        "<div style='color:#b34700'>● orange: impact point (size ∝ peak force)</div></div>"
+    )
+
+
+def health_html(health: Mapping[str, Any]) -> str:
+    """Loop rate against the target (1/control_dt), compute time, overruns, errors;
+    green when on rate, amber/red when behind."""
+    if not health:
+        return "<div>loop health: no data yet</div>"
+    dt = health.get("control_dt")
+    target = 1.0 / float(dt) if dt else None
+    hz = health.get("cycle_hz")
+    fast = bool(health.get("fast"))
+    ratio = (float(hz) / target) if (hz and target) else None
+    if fast or ratio is None:
+        colour, word = "#2f5f8f", "as fast as possible" if fast else "starting"
+    elif ratio >= 0.97:
+        colour, word = "#1b7f3b", "on rate"
+    elif ratio >= 0.8:
+        colour, word = "#b35c00", "behind"
+    else:
+        colour, word = "#c8102e", "far behind"
+    rate = f"{float(hz):.1f} Hz" if hz else "—"
+    goal = f" / target {target:.0f} Hz" if target else ""
+    cm = health.get("compute_ms")
+    comp = ""
+    if isinstance(cm, Mapping) and cm.get("median") is not None:
+        budget = f" of {1000 * float(dt):.0f} ms" if dt else ""
+        comp = (
+            f" · compute median {float(cm['median']):.2f} ms, "
+            f"p99 {float(cm.get('p99') or 0):.2f} ms{budget}"
+        )
+    over = health.get("overruns_per_min")
+    over_s = f" · overruns {float(over):.1f}/min" if over is not None else ""
+    err = health.get("errors") or 0
+    err_s = f" · <b style='color:#c8102e'>{int(err)} errors</b>" if err else ""
+    return (
+        f"<div id='jg-health' data-state='{word}' style='font:12px system-ui,sans-serif'>"
+        f"<span style='background:{colour};color:#fff;border-radius:3px;padding:1px 6px'>"
+        f"loop {rate}{goal} · {word}</span>{comp}{over_s}{err_s}</div>"
+    )
