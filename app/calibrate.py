@@ -132,7 +132,8 @@ def simulate_run(
 
     cfg = SimConfig(seed=seed, mounted=mounted, motion="idle" if motion == "teleop" else motion)
     s = Simulator(cfg)
-    terms = MomentumTerms(DynamicsModel(mounted=mounted), dt=cfg.control_dt)
+    stance = None if mounted else "right"  # as SimSource does
+    terms = MomentumTerms(DynamicsModel(mounted=mounted), dt=cfg.control_dt, stance=stance)
     n_cycles = round((WARMUP + seconds) / cfg.control_dt)
     out = {k: np.empty((n_cycles, len(s.joints))) for k in ("q", "qd", "tau", "q_des")}
     out["momentum"] = np.empty_like(out["q"])

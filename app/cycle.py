@@ -80,6 +80,8 @@ def state_dict(c: Cycle) -> dict[str, Any]:
         "ranges": jsonable_array(out.ranges),
         "excess_torque": jsonable_array(out.excess_torque),
         "filtered_torque": jsonable_array(out.filtered_torque),
+        "residual": jsonable_array(out.residual),
+        "residual_flag": np.asarray(out.residual_flag, dtype=bool).tolist(),
         "outliers": np.asarray(out.outliers, dtype=int).tolist(),
         "planned": c.planned.tolist(),
         "held": c.held.tolist(),
@@ -106,4 +108,9 @@ def state_dict(c: Cycle) -> dict[str, Any]:
         "held": [j.name for j, h in zip(c.joints, cols["held"]) if h],
         "joints": joints,
         **({"t_recording": s.t_recording} if hasattr(s, "t_recording") else {}),
+        **(
+            {"recorded_collided": [j.id for j, f in zip(c.joints, recorded) if f]}
+            if recorded is not None
+            else {}
+        ),
     }

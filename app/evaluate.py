@@ -17,12 +17,14 @@ report's schema is in docs/spec/interfaces.md ("jointguard evaluate").
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import logging
 import math
 import sys
 import time
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -184,6 +186,45 @@ def _events(rec: Any, series: Any, options: Mapping[str, Any]) -> list[dict[str,
     return out
 
 
+@dataclass(frozen=True)
+class _Flags:
+    collision: np.ndarray  # (T, n) bool
+    conditions: np.ndarray  # (T, n, 3) bool
+
+
+def _detect(rec: Any, cfg: Any) -> _Flags:
+    """The batch detector over the whole file. With the recorded window and block updates
+    it restarts where the recorded detector's blocks began (as a replay does), so the
+    recorded flags come back exactly once it is ready."""
+    from detector import detect
+    from recordings.replay import phase_row
+
+    cuts = [0, rec.n_cycles]
+    row = phase_row(rec)
+    if row > 0 and cfg.update == "block" and cfg.window == rec.settings.get("window"):
+        cuts.insert(1, row)
+    parts = [
+        detect(rec.q[a:b], rec.qd[a:b], rec.tau[a:b], rec.q_des[a:b], cfg, rec.joint_ids)
+        for a, b in itertools.pairwise(cuts)
+    ]
+    return _Flags(
+        np.concatenate([p.collision for p in parts]),
+        np.concatenate([p.conditions for p in parts]),
+    )
+
+
+def _comparable_from(rec: Any, cfg: Any) -> int:
+    """The first cycle from which a fresh detector can match the recorded one: 0 for a file
+    that starts with its session; else once it is ready (on the recorded blocks)."""
+    from recordings.replay import phase_row
+
+    held = rec.metadata.get("detector_samples_held", 0)
+    if not held:
+        return 0
+    row = phase_row(rec) if cfg.update == "block" else -1
+    return min(rec.n_cycles, cfg.window + max(row, 0))
+
+
 def _closing_cycle(t: np.ndarray, t_last: float, quiet: float) -> int:
     """The first cycle at which `t - t_last >= quiet` (as the tracker computes it)."""
     j = int(np.searchsorted(t, t_last + quiet))
@@ -200,8 +241,6 @@ def evaluate_recording(
     events: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The report of one `Recording` (the `files[]` object of the JSON)."""
-    from detector import detect
-
     cfg, unknown = _detector_config(rec, detector or {})
     notes = list(rec.notes)
     if unknown:
@@ -212,16 +251,18 @@ def evaluate_recording(
             "not hold: evaluate the signal modes"
         )
     t0 = time.perf_counter()
-    series = detect(rec.q, rec.qd, rec.tau, rec.q_des, cfg, rec.joint_ids)
+    series = _detect(rec, cfg)
     detect_s = time.perf_counter() - t0
     options = dict(events or {})
     evs = _events(rec, series, options)
     recorded = None
     if rec.flags is not None:
-        same = (series.collision == rec.flags).all(axis=1)
+        start = _comparable_from(rec, cfg)
+        same = (series.collision == rec.flags).all(axis=1)[start:]
         recorded = {
             "events": len(rec.events),
             "flagged_cycles": int(rec.flags.any(axis=1).sum()),
+            "compared_from_cycle": start,
             "cycles_differing": int((~same).sum()),
             "identical": bool(same.all()),
         }
@@ -235,6 +276,7 @@ def evaluate_recording(
             "duration": rec.duration,
             "dt": cfg.dt,
             "complete": rec.complete,
+            "t0_ns": rec.metadata.get("t0_ns"),  # a bag: its first state stamp (t = 0)
             "notes": notes,
             "settings": cfg.to_dict(),
             "joints": [{"id": j.id, "name": j.name} for j in rec.joints],

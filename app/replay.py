@@ -84,7 +84,11 @@ def open_replay(args: argparse.Namespace) -> ReplaySource:
     rec = read_any(args.replay, BagConfig(args.state_topic, args.desired_topic))
     model = load_model(rec, args.model)
     links: tuple[str, ...] = ()
-    if model is not None:
+    if model is not None and rec.robot == "THORMANG3" and args.model is None:
+        from sim.robot import LINKS
+
+        links = tuple(LINKS)  # the robot's links, not the simulator's props
+    elif model is not None:
         import mujoco
 
         names = (mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(model.nbody))

@@ -102,6 +102,11 @@ class Session:
         except TypeError as e:
             raise ValueError(f"detector settings: {e}") from None
         self._cfg = cfg
+        self._presets = {
+            "paper": DetectorConfig(dt=self._source.dt),
+            "default": DetectorConfig(dt=self._source.dt, **base),
+            "startup": cfg,
+        }
         self._det = Detector(cfg, n_joints=len(ids), joint_ids=ids)
         self._check_dynamics(cfg)
         self._sync_dynamics()
@@ -111,7 +116,7 @@ class Session:
         self._planned_until = np.full(len(ids), -np.inf)
         self._reaction_status = self._reaction.status()  # replaced, never mutated
 
-        self.stream = StreamHub(settings.stream_queue)
+        self.stream = StreamHub(settings.stream_queue, settings.stream_clients)
         self.recorder = Recorder(
             settings.record_dir or DEFAULT_RECORD_DIR,
             lambda: describe_session(
@@ -332,12 +337,14 @@ class Session:
 
     def set_config(self, changes: Mapping[str, Any], *, sender: Sender = "view") -> dict[str, Any]:
         """Apply a partial settings change (detector and reaction) as one validated whole."""
-        self._check_dynamics(check_config_changes(self._cfg, self._config, changes)[0])
+        self._check_dynamics(
+            check_config_changes(self._cfg, self._config, changes, self._presets)[0]
+        )
 
         def apply() -> dict[str, Any]:
             # Validated again against the settings in force when it is applied: another
             # change may have landed in between.
-            cfg, reaction = check_config_changes(self._cfg, self._config, changes)
+            cfg, reaction = check_config_changes(self._cfg, self._config, changes, self._presets)
             if cfg != self._cfg:
                 self._check_dynamics(cfg)
                 self._det.reconfigure(cfg)

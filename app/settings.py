@@ -61,6 +61,7 @@ class AppSettings:
     hold_time: float = 1.0  # s a chain stays held after its last unplanned flag (policy hold)
     match_window: float = 1.0  # s after a hit's first contact in which an event is matched to it
     stream_queue: int = 16  # cycles buffered per stream client (0.13 s at 125 Hz), then oldest go
+    stream_clients: int = 32  # WebSocket stream clients at once (more are refused, code 1013)
     health_window: int = 1000  # cycles in the rolling loop-health statistics
     allow_hosts: tuple[str, ...] = ()  # Host names accepted besides loopback (and `host`)
     record: bool = False  # record from the start (--record); start/stop also via the API
@@ -82,7 +83,11 @@ class AppSettings:
             value = getattr(self, name)
             if not math.isfinite(value) or not 0 < value <= 3600:
                 raise ValueError(f"{name}: must be a positive number of seconds, got {value!r}")
-        for name, top in (("stream_queue", 4096), ("health_window", 100_000)):
+        for name, top in (
+            ("stream_queue", 4096),
+            ("stream_clients", 1024),
+            ("health_window", 100_000),
+        ):
             value = getattr(self, name)
             if not 1 <= value <= top:
                 raise ValueError(f"{name}: must be an integer from 1 to {top}, got {value!r}")
@@ -203,7 +208,9 @@ def _checked(where: str, table: str, values: dict[str, Any]) -> dict[str, Any]:
             f"{where}: [{table}] unknown setting(s) {', '.join(sorted(bad))}; "
             f"known: {', '.join(sorted(known))}"
         )
-    converted = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+    converted: dict[str, Any] = {
+        k: tuple(v) if isinstance(v, list) else v for k, v in values.items()
+    }
     try:
         cls(**converted)
     except (ValueError, TypeError) as e:

@@ -12,6 +12,8 @@ import threading
 from collections import deque
 from typing import TYPE_CHECKING, Protocol
 
+from app.errors import Busy
+
 if TYPE_CHECKING:
     from app.cycle import Cycle
 
@@ -83,8 +85,9 @@ class ClientQueue:
 class StreamHub:
     """The `WS /api/stream` sink: fans each cycle out to the subscribed clients' queues."""
 
-    def __init__(self, maxlen: int = 64) -> None:
+    def __init__(self, maxlen: int = 64, max_clients: int = 32) -> None:
         self.maxlen = maxlen
+        self.max_clients = max_clients
         self._lock = threading.Lock()
         self._clients: tuple[ClientQueue, ...] = ()
         self._dropped_gone = 0
@@ -101,8 +104,12 @@ class StreamHub:
     def subscribe(
         self, every: int = 1, loop: asyncio.AbstractEventLoop | None = None
     ) -> ClientQueue:
+        """A new client's queue; `Busy` when `max_clients` are subscribed already (each one
+        costs the loop a queue append every cycle)."""
         q = ClientQueue(every, self.maxlen, loop or asyncio.get_running_loop())
         with self._lock:
+            if len(self._clients) >= self.max_clients:
+                raise Busy(f"{self.max_clients} stream clients are connected already")
             self._clients = (*self._clients, q)
         return q
 

@@ -158,8 +158,10 @@ class SimSource:
         elif self._terms is None:
             from sim.dynamics import DynamicsModel, MomentumTerms
 
-            dyn = DynamicsModel(mounted=self._sim.cfg.mounted)
-            self._terms = MomentumTerms(dyn, dt=self._dt)
+            mounted = self._sim.cfg.mounted
+            # Standing: the right sole is the root, the left one's F/T is compensated.
+            stance = None if mounted else "right"
+            self._terms = MomentumTerms(DynamicsModel(mounted=mounted), self._dt, stance=stance)
 
     @property
     def simulator(self) -> Any:

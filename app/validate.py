@@ -14,7 +14,7 @@ import dataclasses
 import math
 import re
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, Literal, get_args
 
 from app.errors import InvalidInput
 from app.settings import POLICIES
@@ -23,6 +23,7 @@ from sim import HIT_HORIZON, HitSpec
 
 __all__ = [
     "MAX_PLANNED_DURATION",
+    "PRESETS",
     "REACTION_KEYS",
     "READ_ONLY_DETECTOR_KEYS",
     "check_config_changes",
@@ -33,6 +34,13 @@ __all__ = [
     "hit_spec",
     "short",
 ]
+
+#: Named detector settings a `PUT /api/config` may start from ({"preset": NAME}, other keys
+#: on top): the paper's preset exactly, this source's shipped default (for the simulator:
+#: the setting that won the quality campaign), or what this session started with (the
+#: default under the --config file).
+Preset = Literal["paper", "default", "startup"]
+PRESETS: tuple[str, ...] = get_args(Preset)
 
 # Settings of the reaction, changed through the same PUT /api/config as the detector's.
 REACTION_KEYS = ("policy", "hold_time")
@@ -133,15 +141,19 @@ def check_planned(joints: Sequence[JointSpec], joint_ids: Any, duration: Any) ->
 
 
 def check_config_changes(
-    cfg: Any, current: Mapping[str, Any], changes: Any
+    cfg: Any,
+    current: Mapping[str, Any],
+    changes: Any,
+    presets: Mapping[str, Any] | None = None,
 ) -> tuple[Any, dict[str, Any]]:
     """Merge a partial `PUT /api/config` body into the settings in force and validate the
     result as a whole.
 
     `cfg` is the `DetectorConfig` in force and `current` the `GET /api/config` object.
     Read-only fields are accepted when unchanged, so a GET body can be sent back as it is.
-    Returns the new `DetectorConfig` (validated by the detector package itself) and the
-    reaction changes.
+    `presets` maps each `Preset` name to its `DetectorConfig`: `"preset"` in `changes`
+    starts from it instead of `cfg`. Returns the new `DetectorConfig` (validated by the
+    detector package itself) and the reaction changes.
     """
     if not isinstance(changes, Mapping):
         raise InvalidInput("body", "must be an object of settings")
@@ -149,7 +161,14 @@ def check_config_changes(
     known = sorted((set(det_keys) - set(READ_ONLY_DETECTOR_KEYS)) | set(REACTION_KEYS))
     det: dict[str, Any] = {}
     reaction: dict[str, Any] = {}
+    if "preset" in changes:
+        name = changes["preset"]
+        if name not in PRESETS or presets is None or name not in presets:
+            raise InvalidInput("preset", f"{short(name)} is not one of {', '.join(PRESETS)}")
+        cfg = presets[name]
     for key, value in changes.items():
+        if key == "preset":
+            continue
         if key in READ_ONLY_DETECTOR_KEYS:
             if value != current.get(key):
                 raise InvalidInput(key, "is the control cycle and cannot change while running")

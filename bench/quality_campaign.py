@@ -23,6 +23,8 @@ from .quality_settings import (
     SETTINGS,
     Fitted,
     command_aware,
+    residual_config,
+    residual_file,
 )
 
 #: The targets of issue 7 (per motion: <= 1 false alarm per simulated hour).
@@ -60,16 +62,21 @@ def _map(pool, fn, items, *args):
 
 
 def calibrate_residual(cal_paths: list[Path], pool) -> dict[str, list[float]]:
-    """Per mounting: `max(safety × max |r|, floor)` per joint over the contact-free
-    calibration runs (as `jointguard calibrate`)."""
+    """Per mounting, the residual's per-joint thresholds: for the mounted robot those of the
+    shipped calibration (`configs/residual.toml`: `jointguard calibrate` on seeds 1-3); for
+    the free-standing one `max(safety × max |r|, floor)` over the contact-free calibration
+    runs standing (the method of `jointguard calibrate`)."""
+    shipped = residual_file()["residual_threshold"]
     out: dict[str, np.ndarray] = {}
-    for mounted, mx in _map(pool, residual_max, cal_paths):
+    for mounted, mx in _map(pool, residual_max, cal_paths, residual_config(shipped)):
         key = "mounted" if mounted else "standing"
         out[key] = np.maximum(out.get(key, 0.0), mx)
-    return {
+    fitted = {
         k: [round(float(v), 4) for v in np.maximum(RESIDUAL_SAFETY * m, RESIDUAL_FLOOR)]
         for k, m in out.items()
     }
+    fitted["mounted"] = [float(v) for v in shipped]
+    return fitted
 
 
 def fit_command_scale(cal_paths: list[Path], pool) -> tuple[float, dict[float, int]]:

@@ -224,8 +224,10 @@ def write_report(res: Results, args) -> Path:
         + ", ".join(f"{k:g}: {v}" for k, v in res.command_scale_fa.items())
         + ").",
         "",
-        "Residual thresholds (N·m, JOINTS order; 1.5 × max |r| on the calibration runs, "
-        "floor 0.05): " + "; ".join(f"{k}: {v}" for k, v in sorted(res.thresholds.items())),
+        "Residual: the observer of `configs/residual.toml` (B's `jointguard calibrate`, "
+        "seeds 1-3) with its thresholds on the mounted robot; on the free-standing robot "
+        "1.5 × max |r| over the standing calibration runs (floor 0.1). Thresholds (N·m, "
+        "joint ID order): " + "; ".join(f"{k}: {v}" for k, v in sorted(res.thresholds.items())),
         "",
     ]
     if res.closed_loop:

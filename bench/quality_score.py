@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 
 from detector import DetectorConfig, detect
-from detector.residual import residual_series
 from detector.scoring import HitTruth, RunScore, ScoringConfig, score_run
 
 from .quality_runs import WARMUP, load
@@ -45,8 +44,12 @@ def self_contact_spans(t: np.ndarray, contact: np.ndarray) -> list[tuple[float, 
     return [(float(t[a]) - m, float(t[b]) + m) for a, b in zip(starts, ends)]
 
 
+#: Bump when `sim.dynamics` changes what it computes: cached terms and residual flags go.
+TERMS_VERSION = 2
+
+
 def terms_path(path: Path) -> Path:
-    return path.with_name(f"terms-{path.name}")
+    return path.with_name(f"terms{TERMS_VERSION}-{path.name}")
 
 
 def terms(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -59,7 +62,7 @@ def terms(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
     a = load(path)
     mounted = bool(spec_of(a)["mounted"])
-    src = {"q": a["q"], "qd": a["qd"]}
+    src = {"q": a["q"], "qd": a["qd"], "q_des": a["q_des"]}
     if not mounted:
         src.update(base_qpos=a["base_qpos"], base_qvel=a["base_qvel"], sole_wrench=a["sole_wrench"])
     p, beta = offline_terms(src, mounted=mounted, model=_model(mounted))
@@ -80,12 +83,15 @@ def _model(mounted: bool):
     return _MODELS[mounted]
 
 
-def residual_max(path: Path, gain: float = 50.0, median: int = 3) -> tuple[bool, np.ndarray]:
-    """(mounted, max |r| per joint) over a contact-free run, after the warm-up and away
-    from self-contacts: what the residual thresholds are fitted on."""
+def residual_max(path: Path, cfg: DetectorConfig) -> tuple[bool, np.ndarray]:
+    """(mounted, max |r| per joint) of the residual of `cfg` (its thresholds unused) over a
+    contact-free run, after the warm-up and away from self-contacts: what the residual
+    thresholds are fitted on."""
     a = load(path)
     p, beta = terms(path)
-    r, valid = residual_series(a["tau"], p, beta, gain, median, 0.008)
+    big = cfg.replace(residual_threshold=(1e9,) * a["q"].shape[1])
+    s = detect(a["q"], a["qd"], a["tau"], a["q_des"], big, a["joint_ids"], momentum=p, beta=beta)
+    r, valid = s.residual, s.joint_ready
     t = a["t"]
     keep = t >= WARMUP + 0.5
     for lo, hi in self_contact_spans(t, a["self_contact"]):
@@ -95,7 +101,8 @@ def residual_max(path: Path, gain: float = 50.0, median: int = 3) -> tuple[bool,
 
 
 def _flags_path(path: Path, cfg: DetectorConfig) -> Path:
-    blob = json.dumps(cfg.to_dict(), sort_keys=True).encode()
+    key = {**cfg.to_dict(), "terms": TERMS_VERSION if cfg.uses_residual else 0}
+    blob = json.dumps(key, sort_keys=True).encode()
     return path.parent / "flags" / f"{path.stem}-{hashlib.sha1(blob).hexdigest()[:12]}.npy"
 
 

@@ -7,8 +7,11 @@ the command-aware scale). `paper` is the exact preset.
 
 from __future__ import annotations
 
+import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
 
 import numpy as np
 
@@ -22,10 +25,10 @@ FLOOR = (LSB_FLOOR, LSB_FLOOR, 0.0)
 #: a "contact" level and a "collision" level, not fitted to anything).
 CONTACT_LEVEL, COLLISION_LEVEL = 0.10, 0.30
 TORQUE_LIMIT = np.array([j.servo_class.torque_limit for j in robot.JOINTS])
-RESIDUAL_SAFETY, RESIDUAL_FLOOR = 1.5, 0.05  # as `jointguard calibrate`
+RESIDUAL_SAFETY, RESIDUAL_FLOOR = 1.5, 0.1  # as `jointguard calibrate` (configs/residual.toml)
 #: Scales tried for `command-aware` on the calibration runs; the smallest without a false
 #: alarm there is used.
-COMMAND_SCALES = (1.5, 1.75, 2.0, 2.5, 3.0)
+COMMAND_SCALES = (1.5, 2.0, 2.5, 3.0)
 
 
 @dataclass(frozen=True)
@@ -73,19 +76,42 @@ def _fitted_command(fitted: Fitted) -> DetectorConfig:
     return command_aware(fitted.command_scale)
 
 
+#: The shipped residual calibration (`jointguard calibrate`, seeds 1-3, mounted robot).
+RESIDUAL_TOML = Path(__file__).resolve().parent.parent / "configs" / "residual.toml"
+
+
+@cache
+def residual_file() -> dict:
+    """The `[detector]` table of `configs/residual.toml`."""
+    with RESIDUAL_TOML.open("rb") as f:
+        return dict(tomllib.load(f)["detector"])
+
+
+def observer_fields() -> dict:
+    """The observer's settings of the shipped calibration (gain, median, servo gate, …),
+    without mode and thresholds: every residual setting here runs the same observer."""
+    return {k: v for k, v in residual_file().items() if k not in ("mode", "residual_threshold")}
+
+
+def residual_config(threshold) -> DetectorConfig:
+    return DetectorConfig(mode="residual", residual_threshold=tuple(threshold), **observer_fields())
+
+
 def _res(mode: str, conditions: bool = False) -> Build:
     def build(fitted: Fitted) -> DetectorConfig | None:
         if fitted.residual_threshold is None:
             return None
         base = _fitted_command(fitted) if conditions else DetectorConfig()
-        return base.replace(mode=mode, residual_threshold=tuple(fitted.residual_threshold))
+        return base.replace(
+            mode=mode, residual_threshold=tuple(fitted.residual_threshold), **observer_fields()
+        )
 
     return build
 
 
 def _torque_level(level: float) -> Build:
     thr = tuple(float(v) for v in level * TORQUE_LIMIT)
-    return lambda fitted: DetectorConfig(mode="residual", residual_threshold=thr)
+    return lambda fitted: residual_config(thr)
 
 
 SETTINGS: tuple[Setting, ...] = (
@@ -96,22 +122,11 @@ SETTINGS: tuple[Setting, ...] = (
         _fixed(DetectorConfig(fusion="any")),
     ),
     Setting("sim-floor", "the preset + floor 2.5 counts (the old default)", _fixed(_BASE)),
-    Setting("sliding", "floor + sliding window", _fixed(_BASE.replace(update="sliding"))),
     Setting("sliding-1.25", "floor + sliding + scale 1.25", _fixed(SLIDING_125)),
-    Setting(
-        "demo",
-        "configs/demo.toml: floor + sliding + scale 1.5",
-        _fixed(_BASE.replace(update="sliding", scale=(1.5, 1.5, 1.5))),
-    ),
     Setting(
         "tracking",
         "floor + condition 1 on Δ(Pc − Pd)",
         _fixed(_BASE.replace(condition1="tracking")),
-    ),
-    Setting(
-        "tracking-sliding-1.25",
-        "floor + Δ(Pc − Pd) + sliding + scale 1.25",
-        _fixed(SLIDING_125.replace(condition1="tracking")),
     ),
     Setting(
         "grace",
@@ -135,7 +150,6 @@ SETTINGS: tuple[Setting, ...] = (
         residual=True,
     ),
     Setting("either", "command-aware OR residual", _res("either", True), residual=True),
-    Setting("both", "command-aware AND residual", _res("both", True), residual=True),
     Setting(
         "torque-contact",
         f"fixed residual level {CONTACT_LEVEL:.0%} of the torque limit",

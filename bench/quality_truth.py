@@ -57,29 +57,6 @@ class Observer:
         return tau
 
 
-def hit_truth(
-    rec, jt_per_newton: np.ndarray | None, cfg: SimConfig, intensity: str, group: str
-) -> tuple[HitTruth, np.ndarray]:
-    """`HitTruth` of a finished `sim.HitRecord`, and its Jᵀ F (29,) N·m at peak force."""
-    standing = not cfg.mounted
-    if jt_per_newton is None or rec.t_contact is None:
-        jtf = np.zeros(len(robot.JOINTS))
-    else:
-        jtf = jt_per_newton * float(rec.peak_force)
-    observable = bool((np.abs(jtf) > K_SIGMA * torque_sigma(cfg)).any())
-    truth = HitTruth(
-        hit_id=int(rec.hit_id),
-        t_contact=rec.t_contact,
-        intensity=intensity,
-        observable=observable,
-        load_path=robot.load_path_ids(rec.link, standing),
-        proximal=robot.proximal_joint_id(rec.link),
-        link=rec.link,
-        group=group,
-    )
-    return truth, jtf
-
-
 def hit_truth_arrays(arrays: dict, standing: bool, group: str) -> list[HitTruth]:
     """The `HitTruth`s of a stored run (`bench.quality_runs.simulate` arrays)."""
     cfg = SimConfig(mounted=not standing)

@@ -33,7 +33,7 @@ __all__ = ["grace_cycles", "grace_series", "grace_step", "jerk"]
 
 def grace_cycles(cfg: DetectorConfig) -> int:
     """Cycles of grace after a commanded change, that cycle included (0: no grace)."""
-    return int(round(cfg.grace / cfg.dt))
+    return round(cfg.grace / cfg.dt)
 
 
 def jerk(p3: np.ndarray, p2: np.ndarray, p1: np.ndarray, p0: np.ndarray, dt: float) -> np.ndarray:

@@ -19,19 +19,19 @@ Condition1 = Literal["position", "tracking"]
 #: What gives the final flag: the paper's conditions, the momentum residual, or both fused.
 Mode = Literal["conditions", "residual", "either", "both"]
 
-# Cost model (docs/detector.md, "Cost limits"; measured by `python -m bench.detector --cost`).
-# A block step's worst cycle (the threshold recompute) sorts `window` local windows of
-# `hampel_window` samples per joint, ~20 ns per sample: about 2 ms for 30 joints at
-# window × hampel_window = 2500. A sliding step re-sorts about `hampel_window` local
-# windows every cycle: ~hampel_window² samples per joint. The limits keep the worst
-# step of 30 joints within about a quarter of the 8 ms control cycle.
-#: Upper bound on the window, in cycles (4 s at 125 Hz): far more history than a
+# Cost model (docs/detector.md, "Cost limits"; measured by `python -m bench.cost`).
+# A block step's costliest cycle (the threshold recompute) sorts `window` local windows
+# of `hampel_window` samples per joint: measured ~45 ns per sample on a loaded 2-core
+# machine, ~1.2 ms for 30 joints at window × hampel_window = 900. A sliding step re-sorts
+# about `hampel_window` local windows every cycle. The limits keep the costliest step of
+# 30 joints near a quarter of the 8 ms control cycle (2 ms).
+#: Upper bound on the window, in cycles (2 s at 125 Hz): far more history than a
 #: collision needs.
-MAX_WINDOW = 500
+MAX_WINDOW = 250
 #: Upper bound on the Hampel filter's local window, samples.
 MAX_HAMPEL_WINDOW = 31
 #: Upper bound on window × hampel_window (samples sorted per joint at a block recompute).
-MAX_WINDOW_WORK = 2500
+MAX_WINDOW_WORK = 1000
 
 
 def _triple(name: str, value: Any) -> tuple[float, float, float]:

@@ -72,7 +72,7 @@ def _identify(
     boost: np.ndarray | None,
 ) -> dict[str, np.ndarray]:
     pos, vel, tau, des = cur
-    ppos, pvel, ptau, _ = prev
+    _, pvel, ptau, _ = prev
     if np.isfinite(cur).all() and np.isfinite(prev).all() and stats_ready.all():
         out = _identify_finite(cur, prev, raw, filtered_median, cfg, boost)
         if out is not None:

@@ -275,18 +275,18 @@ def _matrix(
     out = np.full((len(rows), n), np.nan)
     given = np.zeros((len(rows), n), dtype=bool)
     values: list[np.ndarray] = getattr(s, field)
-    maps: dict[tuple[str, ...], tuple[list[int], list[int]]] = {}  # names → (columns, entries)
-    for i, k in enumerate(rows):
-        v = values[k]
-        if not len(v):
+    groups: dict[tuple[str, ...], list[int]] = {}  # messages naming the same joints, in order
+    for i, k in enumerate(rows.tolist()):
+        if len(values[k]):
+            groups.setdefault(s.names[k], []).append(i)
+    for names, idx in groups.items():
+        pairs = [(cols[x], j) for j, x in enumerate(names) if x in cols]
+        if not pairs:
             continue
-        names = s.names[k]
-        m = maps.get(names)
-        if m is None:
-            pairs = [(cols[x], j) for j, x in enumerate(names) if x in cols]
-            m = maps[names] = ([c for c, _ in pairs], [j for _, j in pairs])
-        out[i, m[0]] = v[m[1]]
-        given[i, m[0]] = True
+        c, j = (list(v) for v in zip(*pairs))
+        block = np.stack([values[k] for k in rows[idx].tolist()])  # (messages, len(names))
+        out[np.ix_(idx, c)] = block[:, j]
+        given[np.ix_(idx, c)] = True
     return out, given
 
 
@@ -295,7 +295,8 @@ def _columns(path: Path, state: _Stream, rows: np.ndarray) -> tuple[list[str], s
     names are its joints): its joints in ID order, other names dropped; else the bag's order."""
     from sim.robot import JOINTS
 
-    names = list(dict.fromkeys(x for k in rows for x in state.names[k]))
+    distinct = dict.fromkeys(state.names[k] for k in rows.tolist())  # usually one tuple
+    names = list(dict.fromkeys(x for group in distinct for x in group))
     if not names:
         raise RecordingError(path, f"{state.topic}: the messages name no joints")
     ids = {j.name: j.id for j in JOINTS}

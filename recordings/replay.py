@@ -38,6 +38,7 @@ __all__ = [
     "ReplaySource",
     "TransportAction",
     "check_speed",
+    "phase_row",
 ]
 
 #: play, pause, step (one cycle, paused), seek (to `t`), set (only speed and/or loop).
@@ -134,7 +135,7 @@ class ReplaySource:
         self._restart = True
         self._ended = False
         self._markers = tuple(_marker(h) for h in rec.hits if _marker(h) is not None)
-        self._phase_row = _phase_row(rec)
+        self._phase_row = phase_row(rec)
         self._change_rows, self._changes = _settings_changes(rec, self._t, self.detector_defaults)
         self._from_start = True  # played on from row 0 with no seek since
 
@@ -311,7 +312,7 @@ def _settings_changes(
     return np.array(rows, dtype=int), changes
 
 
-def _phase_row(rec: Recording) -> int:
+def phase_row(rec: Recording) -> int:
     """Row at which a second detector restart re-aligns block updates with the recorded
     detector's (it held `detector_samples_held` samples before the file's first cycle, so
     its blocks began on rows where that count plus the row is a multiple of the window);

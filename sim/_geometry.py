@@ -30,8 +30,8 @@ def mat_to_quat(m: np.ndarray) -> np.ndarray:
     else:
         s = np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
         q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
-    q = np.asarray(q, dtype=float)
-    return q / np.linalg.norm(q)
+    quat = np.asarray(q, dtype=float)
+    return quat / np.linalg.norm(quat)
 
 
 def axis_angle_mat(axis, angle: float) -> np.ndarray:

@@ -23,7 +23,8 @@ world position + quaternion, linear + angular velocity in MuJoCo's convention). 
 ground reaction is an external force on the leg rows: it is compensated with the sole
 contact wrenches a foot force/torque sensor measures (:func:`sole_wrenches`, taken from the
 simulator's floor contacts). Without them (``sole_wrench=None``) the leg residuals carry the
-ground reaction.
+ground reaction. ``MomentumTerms(stance="right")`` roots the standing robot at its right
+sole instead of the pelvis (see there): hits anywhere then reach the stance leg's joints.
 
 Per-joint arrays are (29,) in :data:`sim.robot.JOINTS` order; vectorised across joints.
 One :meth:`DynamicsModel.terms` call costs about 30-40 µs (``python -m bench.residual``).
@@ -34,7 +35,7 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal, get_args
 
 import mujoco
 import numpy as np
@@ -55,6 +56,8 @@ __all__ = [
 
 #: Bodies whose contact with the floor is the ground reaction (the F/T sensors' feet).
 SOLE_BODIES: tuple[str, str] = ("r_leg_foot_link", "l_leg_foot_link")
+#: The sole taken as the standing robot's root (`MomentumTerms(stance=...)`).
+Stance = Literal["right", "left"]
 
 
 @dataclass(frozen=True)
@@ -188,11 +191,29 @@ class DynamicsModel:
         the ground on the right and left sole (:func:`sole_wrenches`); free-standing only.
         Non-finite inputs give non-finite outputs (the observer treats them as faults).
         """
+        full = self.full_terms(q, qd, base_qpos, base_qvel, sole_wrench)
+        if full is None:
+            nan = np.full(self.n, np.nan)
+            return nan, nan.copy()
+        p, beta = full
+        return p[self._dadr], beta[self._dadr]
+
+    def full_terms(
+        self,
+        q: np.ndarray,
+        qd: np.ndarray,
+        base_qpos: np.ndarray | None = None,
+        base_qvel: np.ndarray | None = None,
+        sole_wrench: np.ndarray | None = None,
+        skip_sole: int | None = None,
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(p, beta)`` over every DoF (nv,) (base rows first when free-standing), or None
+        for non-finite input; as :meth:`terms`, with sole ``skip_sole`` (0 right, 1 left)
+        left out of the ground compensation. Leaves the model's kinematics at the state."""
         m, d = self.model, self.data
         self._set_state(q, qd, None if self.mounted else (base_qpos, base_qvel))
         if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
-            nan = np.full(self.n, np.nan)
-            return nan, nan.copy()
+            return None
         qvel = self._vec
         qvel[:] = d.qvel
         qpos = self._qpos
@@ -213,10 +234,23 @@ class DynamicsModel:
         beta = self._bias + self._damping * qvel - mdot_qd
         if sole_wrench is not None and not self.mounted:
             w = np.asarray(sole_wrench, dtype=float).reshape(2, 6)
-            for body, (f, tq) in zip(self._sole_ids, w.reshape(2, 2, 3)):
+            for i, (body, (f, tq)) in enumerate(zip(self._sole_ids, w.reshape(2, 2, 3))):
+                if i == skip_sole:
+                    continue
                 mujoco.mj_jacBody(m, d, self._jacp, self._jacr, body)
                 beta -= self._jacp.T @ f + self._jacr.T @ tq
-        return self._res[self._dadr].copy(), beta[self._dadr]
+        return self._res.copy(), beta
+
+    def sole_jacobian(self, sole: int) -> np.ndarray:
+        """(6, nv) Jacobian (linear; angular) of sole ``sole`` (0 right, 1 left) at the
+        kinematics of the last :meth:`full_terms` call."""
+        mujoco.mj_jacBody(self.model, self.data, self._jacp, self._jacr, self._sole_ids[sole])
+        return np.vstack([self._jacp, self._jacr])
+
+    @property
+    def dof_index(self) -> np.ndarray:
+        """(29,) DoF address of each joint (JOINTS order) in the model's nv rows."""
+        return self._dadr
 
     def full_mass_matrix(self) -> np.ndarray:
         """(nv, nv) M at the state of the last :meth:`terms` call (for inspection/tests)."""
@@ -241,6 +275,15 @@ class MomentumTerms:
     balance's error during motions from 5-7 N·m to 0.5-0.7 N·m (squat, wave).
     The first cycle (and the one after a non-finite cycle) has no previous sample: its β is
     the model's β at the cycle's end, without the servo-lag term.
+
+    ``stance`` ("right" / "left", free-standing robot only): that sole is taken as the
+    robot's root, like a mounted pelvis. Its ground wrench is not measured but inferred
+    from the floating base's rows (no actuator there: their residual is the ground's
+    wrench on the stance sole, plus any hit's), and its effect ``J_{s,j}ᵀ F`` is removed
+    from the joints; the other sole's F/T wrench is compensated. The joints then see a hit
+    through the chain to the stance sole, stance leg included: a medium chest hit gives
+    36-52 N·m at the stance knee and ankle (contact-free 1-2.6 N·m), where the
+    pelvis-rooted residual gives ~1 N·m.
     """
 
     def __init__(
@@ -248,10 +291,18 @@ class MomentumTerms:
         dynamics: DynamicsModel | None = None,
         dt: float = 0.008,
         servo_lag: bool = True,
+        stance: Stance | None = None,
     ) -> None:
         self.dynamics = dynamics or DynamicsModel()
         self.dt = float(dt)
         self.servo_lag = bool(servo_lag)
+        if stance is not None and (stance not in get_args(Stance) or self.dynamics.mounted):
+            raise ValueError(
+                f"stance must be one of {get_args(Stance)} on the free-standing robot, "
+                f"got {stance!r} (mounted={self.dynamics.mounted})"
+            )
+        self.stance = stance
+        self._prev_full: tuple[np.ndarray, np.ndarray] | None = None
         self._kp = np.array([j.servo_class.kp for j in robot.JOINTS])
         self._kv = np.array([j.servo_class.kv for j in robot.JOINTS])
         self._limit = np.array([j.servo_class.torque_limit for j in robot.JOINTS])
@@ -264,6 +315,7 @@ class MomentumTerms:
 
     def reset(self) -> None:
         self._prev_beta = self._prev_q = None
+        self._prev_full = None
 
     def step(
         self,
@@ -281,7 +333,11 @@ class MomentumTerms:
         without it, the unclipped PD law (wrong by up to kp·|Δq|/2 while saturated)."""
         q = np.asarray(q, dtype=float)
         qd = np.asarray(qd, dtype=float)
-        p, beta_end = self.dynamics.terms(q, qd, base_qpos, base_qvel, sole_wrench)
+        correction = None
+        if self.stance is None:
+            p, beta_end = self.dynamics.terms(q, qd, base_qpos, base_qvel, sole_wrench)
+        else:
+            p, beta_end, correction = self._stance_terms(q, qd, base_qpos, base_qvel, sole_wrench)
         prev_b, prev_q = self._prev_beta, self._prev_q
         if np.isfinite(beta_end).all() and np.isfinite(q).all():
             self._prev_beta, self._prev_q = beta_end, q.copy()
@@ -290,6 +346,8 @@ class MomentumTerms:
         if prev_b is None or prev_q is None:
             return p, beta_end
         beta = 0.5 * (beta_end + prev_b)
+        if correction is not None:
+            beta -= correction
         if self.servo_lag:
             dq = q - prev_q
             if q_des is None:
@@ -302,6 +360,28 @@ class MomentumTerms:
                     np.maximum(end, -lim), lim
                 )
         return p, beta
+
+    def _stance_terms(self, q, qd, base_qpos, base_qvel, sole_wrench):
+        """Joint `(p, β_end, correction)` with the stance sole as the robot's root: the base
+        rows' residual `e_b = Δp_b/dt + β̄_b` (no actuator there) is taken for the stance
+        sole's unknown ground wrench `F = J_{s,b}⁻ᵀ e_b`, and `J_{s,j}ᵀ F` is removed from
+        the joints (`correction`, None on a first cycle)."""
+        dyn = self.dynamics
+        sole = get_args(Stance).index(self.stance)
+        full = dyn.full_terms(q, qd, base_qpos, base_qvel, sole_wrench, skip_sole=sole)
+        idx = dyn.dof_index
+        if full is None:
+            self._prev_full = None
+            nan = np.full(dyn.n, np.nan)
+            return nan, nan.copy(), None
+        p_full, b_full = full
+        prev, self._prev_full = self._prev_full, (p_full, b_full)
+        if prev is None:
+            return p_full[idx], b_full[idx], None
+        jac = dyn.sole_jacobian(sole)
+        e_base = (p_full[:6] - prev[0][:6]) / self.dt + 0.5 * (b_full[:6] + prev[1][:6])
+        force = np.linalg.solve(jac[:, :6].T, e_base)
+        return p_full[idx], b_full[idx], jac[:, idx].T @ force
 
 
 def sole_wrenches(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
@@ -359,6 +439,7 @@ def offline_terms(
     model: DynamicsModel | None = None,
     dt: float = 0.008,
     servo_lag: bool = True,
+    stance: Stance | str | None = "auto",
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(p, beta)``, (T, 29) each, over a whole run.
 
@@ -370,6 +451,8 @@ def offline_terms(
     ``sole_wrench`` (T, 2, 6). A list of :class:`sim.simulator.Sample` is not enough for
     the free-standing robot (no base state).
     ``mounted`` defaults to: no base state given. One MuJoCo pass per cycle (~35 µs).
+    ``stance``: the standing robot's root sole (:class:`MomentumTerms`); "auto" = "right"
+    for the free-standing robot when ``sole_wrench`` is given, else None.
     Gives exactly what :class:`MomentumTerms` gives cycle by cycle (same model, same order).
     """
 
@@ -395,7 +478,9 @@ def offline_terms(
         raise ValueError("the free-standing robot needs base_qpos (or qpos) and base_qvel")
     sole = get("sole_wrench")
     q_des = get("q_des")
-    terms = MomentumTerms(dyn, dt=dt, servo_lag=servo_lag)
+    if stance == "auto":
+        stance = "right" if not mounted and sole is not None else None
+    terms = MomentumTerms(dyn, dt=dt, servo_lag=servo_lag, stance=stance)
     T = len(q)
     p = np.empty((T, dyn.n))
     beta = np.empty((T, dyn.n))

@@ -200,6 +200,7 @@ class HitManager:
             else:
                 impulse = INTENSITY_IMPULSE[intensity]
         if mode == "mallet" and speed is None:
+            assert impulse is not None  # given, or set from the intensity above
             speed = float(impulse) / _model.MALLET_MASS  # impulse sets the head's momentum
         if at is not None and not (isinstance(at, int | float) and math.isfinite(at)):
             raise ValueError(f"at must be a session time in s, got {at!r}")
@@ -210,10 +211,10 @@ class HitManager:
             mode=mode,
             point=tuple(pnt),
             direction=tuple(vec),
-            speed=None if mode == "pulse" else float(speed),
+            speed=None if mode == "pulse" or speed is None else float(speed),
             t_request=max(float(now), float(at)) if at is not None else float(now),
             duration=(duration or self.cfg.pulse_duration) if mode == "pulse" else None,
-            target_impulse=float(impulse) if mode == "pulse" else None,
+            target_impulse=float(impulse) if mode == "pulse" and impulse is not None else None,
         )
         if point is None and rec.t_request > now:
             # Aimed again at launch: the link may have moved by then.
@@ -381,7 +382,7 @@ class HitManager:
                     rec.t_end, rec.status = t0 + dt, "done"
                     done.append(f)
                 continue
-            total, links = forces.get(f.mallet, (0.0, []))
+            total, links = forces.get(f.mallet if f.mallet is not None else -1, (0.0, []))
             if f.leave_at is not None:
                 if t0 >= f.leave_at:
                     done.append(f)
@@ -400,8 +401,9 @@ class HitManager:
             elif rec.t_contact is not None:
                 f.gap_steps += 1
                 if f.gap_steps >= CONTACT_GAP_STEPS:
-                    self._withdraw(f, f.last_contact + dt)
-            elif t0 - rec.t_launch > MISS_AFTER:
+                    last = f.last_contact if f.last_contact is not None else t0
+                    self._withdraw(f, last + dt)
+            elif rec.t_launch is not None and t0 - rec.t_launch > MISS_AFTER:
                 rec.status = "missed"
                 done.append(f)
         for f in done:

@@ -173,7 +173,7 @@ def _vec(text: str) -> tuple[float, float, float]:
     vals = tuple(float(v) for v in text.split())
     if len(vals) != 3:
         raise ValueError(f"expected 3 numbers, got {text!r}")
-    return vals  # type: ignore[return-value]
+    return vals[0], vals[1], vals[2]
 
 
 _BOX = re.compile(r"box\[([^\]]+)\]\s*xyz\(([^)]+)\)\s*rpy\(([^)]+)\)")
@@ -246,7 +246,7 @@ def _load() -> tuple[dict[str, LinkInfo], tuple[JointInfo, ...]]:
                         name=row["joint"],
                         link=row["child"],
                         parent=row["parent"],
-                        servo=_MODEL_TO_CLASS[row["servo"]],  # type: ignore[arg-type]
+                        servo=_MODEL_TO_CLASS[row["servo"]],
                         servo_model=row["servo"],
                         lower=float(row["lower"]),
                         upper=float(row["upper"]),

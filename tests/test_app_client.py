@@ -96,7 +96,10 @@ def replay():
         loop=True,
         **stack,
     )
-    with Session(AppSettings(fast=True), source=src) as s, TestClient(create_app(s), base_url=LOOPBACK) as c:
+    with (
+        Session(AppSettings(fast=True), source=src) as s,
+        TestClient(create_app(s), base_url=LOOPBACK) as c,
+    ):
         yield c
 
 
@@ -125,3 +128,24 @@ def test_replay_still_takes_settings_and_planned_contact(replay):
     r = replay.post("/api/planned", json={"joints": [13], "duration": 1.0})
     assert r.status_code == 200
     assert replay.post("/api/stop/clear").json()["cleared"] is False
+
+
+def test_presets_bring_back_the_paper_and_the_shipped_default(session, client):
+    from detector import DetectorConfig
+    from sim.robot import detector_calibration
+
+    start = client.get("/api/config").json()
+    try:
+        r = client.put("/api/config", json={"preset": "paper", "window": 30})
+        assert r.status_code == 200, r.text
+        paper = {**DetectorConfig(window=30).to_dict(), "policy": start["policy"]}
+        assert {k: r.json()[k] for k in paper if k != "hold_time"} == {
+            k: v for k, v in paper.items() if k != "hold_time"
+        }
+        r = client.put("/api/config", json={"preset": "default"})
+        shipped = DetectorConfig(**detector_calibration()).to_dict()
+        assert all(r.json()[k] == v for k, v in shipped.items())
+        assert client.put("/api/config", json={"preset": "tuned"}).status_code == 422
+    finally:
+        client.put("/api/config", json={"preset": "startup"})
+    assert client.get("/api/config").json() == start

@@ -222,7 +222,7 @@ def test_targets_and_planned_checks():
     ("argv", "needle"),
     [
         (["serve", "--replay", "x.mcap"], "x.mcap: no such file"),
-        (["serve", "--record"], "--record is not available yet"),
+        (["recover"], "the following arguments are required: FILE.mcap"),
         (["serve", "--port", "99999"], "port"),
         (["serve", "--policy", "freeze"], "policy"),
     ],

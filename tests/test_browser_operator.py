@@ -25,6 +25,7 @@ from test_browser_view import Scene, dismiss_notifications, shot
 
 from app.testing import CHROMIUM, CHROMIUM_FLAGS, ServerProcess
 from sim.robot import detector_calibration
+from web.panels.status import PANEL_GAP_PX
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -147,7 +148,9 @@ def test_stop_banner_refusal_clear_and_the_pose_holds(page, api):
         assert re.search(r"t = \d+\.\d\d s", text) and "event #" in text
         # The banner is drawn across the top of the view: red pixels there.
         box = page.evaluate(BANNER_BOX)
-        assert box and box["width"] > 0.9 * VIEWPORT["width"] and box["y"] <= 1
+        # Across the 3D view, left of the control panel (which it must not hide).
+        assert box and box["x"] <= 1 and box["y"] <= 1
+        assert box["width"] >= VIEWPORT["width"] - PANEL_GAP_PX - 1
 
         dismiss_notifications(page)  # toasts stack over the top-left corner
 

@@ -57,7 +57,9 @@ def test_json_report_with_an_unreadable_file_among_good_ones(files, tmp_path, ca
     assert 0 <= hit["latency"] <= 0.1 and 13 in hit["flagged"]
     assert hit["t_contact"] <= event["t_start"] <= hit["t_contact"] + 0.1
     assert ours["settings"]["floor"][0] > 0  # the recorded (calibrated) settings were used
-    assert ours["recorded"]["flagged_cycles"] > 0
+    rec = ours["recorded"]
+    assert rec["flagged_cycles"] > 0 and rec["identical"] and rec["cycles_differing"] == 0
+    assert rec["compared_from_cycle"] <= 2 * ours["settings"]["window"]
 
 
 def test_all_readable_exits_0_and_prints_events(files, capsys):

@@ -39,20 +39,17 @@ def api(server):
         yield c
 
 
-def loop_hz(api: httpx.Client) -> float:
-    """The loop's rate over the last second of cycles (health window ~ 1000 cycles = 8 s,
-    so wait until it has turned over after an attack)."""
-    return api.get("/api/health").json()["cycle_hz"]
-
-
 def settle(api: httpx.Client, seconds: float = 2.0) -> float:
-    t0 = api.get("/api/health").json()["t"]
-    wait_for(lambda: api.get("/api/health").json()["t"] > t0 + seconds, timeout=60)
-    return loop_hz(api)
+    """The loop's rate over `seconds` of wall time: session seconds per wall second times
+    the control rate (cycles per second), from two `/api/health` readings."""
+    h0, w0 = api.get("/api/health").json(), time.monotonic()
+    time.sleep(seconds)
+    h1, w1 = api.get("/api/health").json(), time.monotonic()
+    return (h1["t"] - h0["t"]) / h0["control_dt"] / (w1 - w0)
 
 
 def assert_rate_kept(api: httpx.Client, before: float) -> None:
-    after = settle(api, 9.0)  # the health window (1000 cycles) holds only post-attack cycles
+    after = settle(api)
     assert after / before > 0.8, f"loop rate fell from {before:.1f} to {after:.1f} Hz"
 
 
@@ -84,8 +81,10 @@ def test_a_hit_burst_from_threads_is_bounded(api):
     threads = [threading.Thread(target=burst) for _ in range(4)]
     for t in threads:
         t.start()
+    during = settle(api, 1.0)
     for t in threads:
         t.join()
+    assert during / before > 0.7, f"loop rate fell from {before:.1f} to {during:.1f} Hz"
     assert codes.count(200) >= 1 and codes.count(429) > 0, sorted(set(codes))
     assert set(codes) <= {200, 429}
     assert len(api.get("/api/hits").json()) == codes.count(200)
@@ -96,7 +95,7 @@ def test_a_hit_burst_from_threads_is_bounded(api):
     ("body", "field"),
     [
         ({"window": 8192}, "window"),
-        ({"hampel_window": 31, "window": 500}, "window"),  # 500 × 31 > the work limit
+        ({"hampel_window": 31, "window": 250}, "window"),  # 250 × 31 > the work limit
         ({"hampel_window": 33, "window": 100}, "hampel_window"),
         ({"window": 10**400}, "window"),
         ({"window": "20"}, "window"),
@@ -116,9 +115,10 @@ def test_costly_or_coerced_settings_are_refused(api, body, field):
 
 def test_combined_changes_are_checked_as_a_whole_and_get_put_round_trips(api):
     cfg = api.get("/api/config").json()
-    r = api.put("/api/config", json={"window": 40, "hampel_window": 31})
+    # hampel_window 25 > the old window (20): valid only together with the new window.
+    r = api.put("/api/config", json={"window": 30, "hampel_window": 25})
     assert r.status_code == 200, r.text
-    assert (r.json()["window"], r.json()["hampel_window"]) == (40, 31)
+    assert (r.json()["window"], r.json()["hampel_window"]) == (30, 25)
     # The defaults come back in one call, and a GET body is accepted as a PUT body.
     r = api.put("/api/config", json=cfg)
     assert r.status_code == 200, r.text
@@ -249,7 +249,7 @@ def _run_cli(*args: str) -> subprocess.CompletedProcess[str]:
 @pytest.mark.parametrize(
     ("text", "words"),
     [
-        ("[detector]\nwindow = 8192\n", ["[detector]", "window", "500"]),
+        ("[detector]\nwindow = 8192\n", ["[detector]", "window", "250"]),
         ('[detector]\nwindow = "20"\n', ["[detector]", "window"]),
         ("[detector]\nwindw = 20\n", ["[detector]", "windw"]),
         ('[app]\nport = "80"\n', ["[app]", "port"]),
@@ -310,3 +310,27 @@ def test_the_3d_view_refuses_sockets_from_foreign_pages():
         # Its own page (and a script without Origin) still get the socket.
         connect(url, origin=srv.view_url, open_timeout=20).close()
         connect(url, open_timeout=20).close()
+
+
+def test_stream_clients_are_capped():
+    from websockets.exceptions import ConnectionClosed, InvalidStatus
+    from websockets.sync.client import connect
+
+    with ServerProcess("--headless", "--fast", env={}) as srv:
+        url = srv.url.replace("http://", "ws://") + "/api/stream?every=50"
+        cap = 32
+        clients = [connect(url, open_timeout=20) for _ in range(cap)]
+        try:
+            with pytest.raises((InvalidStatus, ConnectionClosed)):
+                extra = connect(url, open_timeout=20)
+                extra.recv(timeout=10)
+            clients.pop().close()
+            wait_for(
+                lambda: httpx.get(srv.url + "/api/health").json()["stream_clients"] < cap,
+                timeout=20,
+            )
+            with connect(url, open_timeout=20) as again:
+                assert json.loads(again.recv(timeout=10))["joints"]
+        finally:
+            for c in clients:
+                c.close()

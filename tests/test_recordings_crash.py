@@ -194,3 +194,10 @@ def test_recover_refuses_what_it_cannot_mend(tmp_path):
         recover(ok, ok)
     res = recover(ok)  # a finished file is copied as it is
     assert res.cut is None and res.messages[S.TOPIC_STATES] == 1
+
+
+def test_recover_command_exits_2_on_a_missing_file(tmp_path, capsys):
+    from app.cli import main
+
+    assert main(["recover", str(tmp_path / "gone.mcap")]) == 2
+    assert "gone.mcap: cannot open" in capsys.readouterr().err

@@ -187,6 +187,18 @@ def test_seek_restarts_the_detector_like_a_fresh_one_from_there(rec, replay):
     assert fresh.any()  # the second hit lies after k0: something to compare
 
 
+def test_the_state_carries_the_recorded_flags_of_the_cycle_shown(rec, replay):
+    _, c, _ = replay
+    k = int(np.flatnonzero(rec.flags.any(axis=1))[0])
+    post(c, action="seek", t=float(rec.t[k]))
+    wait_for(lambda: c.get("/api/state").json()["t_recording"] == rec.t[k], timeout=10)
+    state = c.get("/api/state").json()
+    ids = [j.id for j, f in zip(rec.joints, rec.flags[k]) if f]
+    assert ids and state["recorded_collided"] == ids
+    assert [j["id"] for j in state["joints"] if j["recorded_collision"]] == ids
+    assert not any(j["collision"] for j in state["joints"])  # the restarted detector: not ready
+
+
 def test_changed_settings_show_beside_the_recorded_flags(rec, replay):
     s, c, sink = replay
     r = c.put("/api/config", json={"floor": [0.0, 0.0, 0.0], "n_sigmas": 0.5})
@@ -199,6 +211,9 @@ def test_changed_settings_show_beside_the_recorded_flags(rec, replay):
     assert (new & ~recorded).any()  # the looser settings flag where the recording did not
     state = c.get("/api/state").json()
     assert all("recorded_collision" in j for j in state["joints"])
+    assert state["recorded_collided"] == [
+        j["id"] for j in state["joints"] if j["recorded_collision"]
+    ]
 
 
 def test_speed_loop_and_the_operator_log(replay):

@@ -130,6 +130,10 @@ def test_session_runs_the_residual_mode_live():
         c = wait_for(lambda: (x := session.latest_cycle()) is not None and x.t > 1.0 and x)
         assert np.abs(c.out.residual).max() > 0 and not c.out.collision.any()
         assert session._source.wants_dynamics
+        joints = session.state()["joints"]
+        assert any(j["residual"] != 0 for j in joints) and not any(
+            j["residual_flag"] for j in joints
+        )
         session.set_config({"mode": "conditions"})
         assert not session._source.wants_dynamics
         session.set_config({"mode": "either"})
@@ -159,26 +163,39 @@ def test_contact_jacobian_torque():
 
 def test_free_standing_robot_ground_reaction_is_compensated():
     s = Simulator(SimConfig(seed=2, mounted=False, motion="squat"))
-    terms = MomentumTerms(DynamicsModel(mounted=False))
-    terms_raw = MomentumTerms(DynamicsModel(mounted=False))
-    rows, raw = [], []
-    for _ in range(500):
+    s.hit("chest_link", intensity="medium", at=3.0)
+    kinds = {"ft": (None, True), "raw": (None, False), "stance": ("right", True)}
+    terms = {k: MomentumTerms(DynamicsModel(mounted=False), stance=v[0]) for k, v in kinds.items()}
+    rows = {k: [] for k in kinds}
+    tau = []
+    for _ in range(450):
         x = s.step()
         w = sole_wrenches(s.model, s.data)
-        args = (x.q, x.qd, s.data.qpos[:7], s.data.qvel[:6])
-        rows.append((x.tau, *terms.step(*args, w)))
-        raw.append(terms_raw.step(*args, None))
+        for k, (_, comp) in kinds.items():
+            args = (x.q, x.qd, s.data.qpos[:7], s.data.qvel[:6], w if comp else None, x.q_des)
+            rows[k].append(terms[k].step(*args))
+        tau.append(x.tau)
     total = mujoco.mj_getTotalmass(s.model) - 0.5 * s.cfg.n_mallets
     assert w[:, 2].sum() == pytest.approx(total * 9.81, rel=0.25)  # the soles carry the robot
-    tau, p, b = (np.array(v) for v in zip(*rows))
-    r, _ = residual_series(tau, p, b, 50.0, 5, 0.008)
-    p0, b0 = (np.array(v) for v in zip(*raw))
-    r0, _ = residual_series(tau, p0, b0, 50.0, 5, 0.008)
+    tau = np.array(tau)
+    r = {}
+    for k in kinds:
+        p, b = (np.array(v) for v in zip(*rows[k]))
+        r[k] = residual_series(tau, p, b, 50.0, 5, 0.008)[0]
     legs = [i for i, j in enumerate(robot.JOINTS) if "_leg_" in j.name]
-    assert np.abs(r[150:, legs]).max() < 3.0
-    assert np.abs(r0[150:, legs]).max() > 15.0  # uncompensated: the ground reaction
+    t_c = s.hits[0].t_contact
+    free, hit = slice(150, round(t_c / 0.008)), slice(round(t_c / 0.008), 400)
+    assert np.abs(r["raw"][free, legs]).max() > 15.0  # uncompensated: the ground reaction
+    assert np.abs(r["ft"][free, legs]).max() < 3.0
+    assert np.abs(r["stance"][free, legs]).max() < 3.5
+    # The chest hit: the pelvis-rooted residual hardly sees it, the stance leg does.
+    ankle = robot.JOINT_IDS.index(robot.joint_by_name("r_leg_an_p").id)
+    assert np.abs(r["stance"][hit, ankle]).max() > 5 * np.abs(r["stance"][free, legs]).max()
+    assert np.abs(r["ft"][hit, legs]).max() < np.abs(r["stance"][hit, ankle]).max() / 5
     with pytest.raises(ValueError, match="base_qpos and base_qvel"):
-        terms.step(x.q, x.qd)
+        terms["ft"].step(x.q, x.qd)
+    with pytest.raises(ValueError, match="stance must be one of"):
+        MomentumTerms(DynamicsModel(), stance="right")  # mounted: no stance
 
 
 def test_session_refuses_a_residual_mode_it_cannot_feed():

@@ -125,6 +125,17 @@ def decimate(t: np.ndarray, x: np.ndarray, points: int) -> tuple[np.ndarray, np.
     return t_out, x_out
 
 
+def _pinned(t, a, b, t0: float, t1: float):
+    """The series extended to exactly [t0, t1] by repeating the edge samples, so the x
+    range is always the window asked for (viser keeps the x scale relative to the
+    data's span, which would drift while the history fills; uPlot takes no NaN)."""
+    if t[0] > t0:
+        t, a, b = np.r_[t0, t], np.r_[a[0], a], np.r_[b[0], b]
+    if t[-1] < t1:
+        t, a, b = np.r_[t, t1], np.r_[a, a[-1]], np.r_[b, b[-1]]
+    return t, a, b
+
+
 class JointPlots:
     """The four charts of the selected joint (value and threshold per condition)."""
 
@@ -132,10 +143,10 @@ class JointPlots:
         self._points = points
         self._handles = []
         self._units: list[str | None] = []
-        empty = np.zeros(2)
+        empty, span = np.zeros(2), np.array([0.0, 30.0])  # a real span: see _pinned
         for chart in CHARTS:
             h = gui.add_uplot(
-                data=(empty, empty, empty),
+                data=(span, empty, empty),
                 series=self._series(chart, "—"),
                 title=chart.title,
                 aspect=2.2,
@@ -180,7 +191,7 @@ class JointPlots:
             # uPlot needs finite floats: gaps (warm-up) are drawn at 0.
             av = np.nan_to_num(a * factor, nan=0.0, posinf=0.0, neginf=0.0)
             bv = np.nan_to_num(b * factor, nan=0.0, posinf=0.0, neginf=0.0)
-            h.data = (t, av, bv)
+            h.data = _pinned(t, av, bv, t0, t1)
 
     @property
     def units(self) -> list[str | None]:

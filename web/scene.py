@@ -228,6 +228,36 @@ class RobotScene:
                 if not self._impacts[hid][1]:
                     del self._impacts[hid]
 
+    def show_labels(self, on: bool, names: dict[str, str]) -> None:
+        """Show (or hide) a label on each link: `names` maps link → text, e.g.
+        "r_arm_sh_p2 · ID 5" (viser scenes have no hover, so names are shown on demand)."""
+        labels = getattr(self, "_labels", None)
+        if labels is None:
+            if not on:
+                return
+            labels = self._labels = []
+            m = self._m
+            for b, body in enumerate(self.body_names):
+                if body not in names:
+                    continue
+                geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == b]
+                at = (
+                    m.geom_pos[max(geoms, key=lambda g: float(np.prod(m.geom_size[g])))]
+                    if geoms
+                    else np.zeros(3)
+                )
+                labels.append(
+                    self._server.scene.add_label(
+                        f"/robot/{body}/label",
+                        names[body],
+                        position=tuple(float(x) for x in at),
+                        font_screen_scale=0.7,
+                        anchor="center-left",
+                    )
+                )
+        for h in labels:
+            h.visible = on
+
     def link_index(self, links: Sequence[str]) -> np.ndarray:
         """(nbody,) index into `links` colouring each body (-1: none, e.g. mallet).
 

@@ -137,6 +137,11 @@ class Viewer:
         """Forget every collision mark."""
         self._colorer.reset()
 
+    def show_labels(self, on: bool) -> None:
+        """Label every monitored link with its joint's name and ID (for every viewer)."""
+        names = {j.link: f"{j.name} · ID {j.id}" for j in self._b.joints}
+        self._scene.show_labels(bool(on), names)
+
     def link_state(self, link: str) -> str:
         """The colour state the view currently shows for `link` ("normal", "collision", ...)."""
         return self._scene.state_of(link)
@@ -249,7 +254,9 @@ class Viewer:
         def hit() -> None:
             self._b.hit(link, intensity=intensity, point=pick.point, direction=pick.direction)
 
-        c.guard(f"Hit {link} ({intensity})", hit)
+        j = next((j for j in self._b.joints if j.link == link), None)
+        who = f"{link} (joint {j.name}, ID {j.id})" if j else link
+        c.guard(f"Hit {who}, {intensity}", hit)
 
     def _hit_link(self, body: str) -> str:
         """The link name for a hit on `body`: itself if monitored (or unknown to
@@ -354,6 +361,9 @@ class _Marks:
 
     def clear(self) -> None:
         self._v.clear_marks()
+
+    def set_labels(self, on: bool) -> None:
+        self._v.show_labels(on)
 
 
 def _refuse_share(server: viser.ViserServer) -> None:

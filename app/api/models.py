@@ -18,7 +18,7 @@ from typing import Annotated, Any, Literal, Union
 from pydantic import BaseModel, ConfigDict, Field, create_model, model_validator
 
 from app.settings import Policy
-from app.validate import MAX_HOLD_TIME, MAX_PLANNED_DURATION, hit_spec
+from app.validate import MAX_HOLD_TIME, MAX_PLANNED_DURATION, Preset, hit_spec
 from detector import DetectorConfig
 from sim import HitMode, HitSpec, Intensity
 
@@ -97,23 +97,42 @@ _REACTION_DOCS = {
 
 #: A partial `PUT /api/config` body: any detector setting (docs/spec/detector.md) and the
 #: reaction. `dt` is read-only: accepted only unchanged, so a GET body can be sent back.
-ConfigUpdate: type[_Request] = create_model(  # type: ignore[call-overload]
+#: Generated at import; to a type checker it is a request model like the others.
+_update_fields: dict[str, Any] = {
+    f.name: (
+        _json_type(_DET_TYPES[f.name]) | None,
+        Field(None, description=_DET_DOCS.get(f.name)),
+    )
+    for f in _DET_FIELDS
+}
+_update_fields["preset"] = (
+    Preset | None,
+    Field(
+        None,
+        description="start from named settings, other fields on top: paper (the paper's "
+        "preset exactly), default (this source's shipped default), startup (as started)",
+    ),
+)
+_update_fields["policy"] = (Policy | None, Field(None, description=_REACTION_DOCS["policy"]))
+_update_fields["hold_time"] = (
+    float | None,
+    Field(None, gt=0, le=MAX_HOLD_TIME, description=_REACTION_DOCS["hold_time"]),
+)
+_ConfigUpdate: Any = create_model(
     "ConfigUpdate",
     __base__=_Request,
     __doc__="A partial settings change; validated as a whole after merging.",
-    **{
-        f.name: (
-            _json_type(_DET_TYPES[f.name]) | None,
-            Field(None, description=_DET_DOCS.get(f.name)),
-        )
-        for f in _DET_FIELDS
-    },
-    policy=(Policy | None, Field(None, description=_REACTION_DOCS["policy"])),
-    hold_time=(
-        float | None,
-        Field(None, gt=0, le=MAX_HOLD_TIME, description=_REACTION_DOCS["hold_time"]),
-    ),
+    **_update_fields,
 )
+
+
+if typing.TYPE_CHECKING:
+
+    class ConfigUpdate(_Request):
+        """A partial settings change; validated as a whole after merging."""
+
+else:
+    ConfigUpdate = _ConfigUpdate
 
 
 def config_changes(body: BaseModel) -> dict[str, Any]:
@@ -122,16 +141,21 @@ def config_changes(body: BaseModel) -> dict[str, Any]:
 
 
 #: The settings in force (`GET /api/config`): every detector setting and the reaction.
-ConfigResponse: type[_Response] = create_model(  # type: ignore[call-overload]
-    "ConfigResponse",
-    __base__=_Response,
-    **{
-        f.name: (_json_type(_DET_TYPES[f.name]), Field(description=_DET_DOCS.get(f.name)))
-        for f in _DET_FIELDS
-    },
-    policy=(Policy, Field(description=_REACTION_DOCS["policy"])),
-    hold_time=(float, Field(description=_REACTION_DOCS["hold_time"])),
-)
+_response_fields: dict[str, Any] = {
+    f.name: (_json_type(_DET_TYPES[f.name]), Field(description=_DET_DOCS.get(f.name)))
+    for f in _DET_FIELDS
+}
+_response_fields["policy"] = (Policy, Field(description=_REACTION_DOCS["policy"]))
+_response_fields["hold_time"] = (float, Field(description=_REACTION_DOCS["hold_time"]))
+_ConfigResponse: Any = create_model("ConfigResponse", __base__=_Response, **_response_fields)
+
+if typing.TYPE_CHECKING:
+
+    class ConfigResponse(_Response):
+        """The settings in force."""
+
+else:
+    ConfigResponse = _ConfigResponse
 
 
 Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
@@ -255,6 +279,10 @@ class StateJoint(_Response):
         description="max − min over the window: position (rad), velocity (rad/s), torque (N·m)"
     )
     excess_torque: float | None = Field(description="N·m")
+    residual: float | None = Field(
+        default=None, description="momentum residual, N·m (0 in mode 'conditions')"
+    )
+    residual_flag: bool = Field(default=False, description="|residual| over its threshold")
 
 
 class StateResponse(_Response):

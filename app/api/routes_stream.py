@@ -13,6 +13,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect
 
 from app.api.deps import SessionDep
+from app.errors import Busy
 from app.sinks import ClientQueue
 
 router = APIRouter(prefix="/api", tags=["stream"])
@@ -33,8 +34,13 @@ async def stream(
     session: SessionDep,
     every: Annotated[int, Query(ge=1, le=100000)] = 1,
 ) -> None:
+    try:
+        q = session.stream.subscribe(every)
+    except Busy as e:
+        # 1013 "try again later", before accepting: a refused client costs nothing.
+        await ws.close(code=1013, reason=str(e)[:120])
+        return
     await ws.accept()
-    q = session.stream.subscribe(every)
     watcher = asyncio.create_task(_watch_client(ws, q))
     try:
         while (c := await q.get()) is not None:

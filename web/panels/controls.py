@@ -108,6 +108,17 @@ class ControlPanel:
         )
         self.clear_marks = gui.add_button("Clear marks")
         self.clear_marks.on_click(lambda ev: self._guard("Clear marks", marks.clear, quiet=True))
+        self.labels = gui.add_checkbox(
+            "label links (name · joint ID)",
+            False,
+            hint="names on the robot, for every viewer (the 3D view has no hover)",
+        )
+        self.labels.on_update(
+            lambda ev: (
+                from_user(ev)
+                and getattr(marks, "set_labels", lambda _on: None)(bool(ev.target.value))
+            )
+        )
         self.handles += [self.sticky, self.clear_marks]
 
         self.policy = gui.add_dropdown(

@@ -15,10 +15,12 @@ from ..colors import MEANING, STATES, hex_of
 from ..protocol import JointMeta, ViewFrame
 
 CLEARED_NOTE_S = 15.0  # s of session time the "stop cleared, holding the pose" note stays
+# Across the 3D view, left of the (floating, ~385 px "large") control panel it must not hide.
+PANEL_GAP_PX = 408
 _BANNER = (
-    "position:fixed;top:0;left:0;right:0;z-index:1;pointer-events:none;"
-    "padding:6px 440px 6px 14px;font:600 17px/1.35 system-ui,sans-serif;color:#fff;"
-    "box-shadow:0 2px 6px rgba(0,0,0,.35)"
+    f"position:fixed;top:0;left:0;right:{PANEL_GAP_PX}px;z-index:1;pointer-events:none;"
+    "padding:6px 14px;font:600 17px/1.35 system-ui,sans-serif;color:#fff;"
+    "box-shadow:0 2px 6px rgba(0,0,0,.35);border-bottom-right-radius:6px"
 )
 _RED, _AMBER, _BLUE = "#c8102e", "#b35c00", "#2f5f8f"
 
@@ -31,7 +33,7 @@ def joint_label(name: str, joints: Sequence[JointMeta]) -> str:
     return name
 
 
-def _joint_list(names: Sequence[str], joints: Sequence[JointMeta], most: int = 6) -> str:
+def _joint_list(names: Sequence[str], joints: Sequence[JointMeta], most: int = 4) -> str:
     shown = [joint_label(n, joints) for n in list(names)[:most]]
     more = len(names) - len(shown)
     return html.escape(", ".join(shown) + (f" and {more} more" if more > 0 else ""))
@@ -64,11 +66,10 @@ def banner_html(f: ViewFrame | None, joints: Sequence[JointMeta]) -> str:
         who = f" · joints: {_joint_list(stop['joints'], joints)}" if stop else ""
         return (
             f"<div id='jg-banner' data-state='stop' style='{_BANNER};background:{_RED}'>"
-            f"⛔ PROTECTIVE STOP latched {when}{what}{who}<br>"
-            "<span style='font-weight:400;font-size:14px'>Every joint holds its pose. Motions "
-            "and joint targets are refused until an operator clears the stop "
-            "(Control tab: <b>Clear protective stop</b>); the robot then keeps this pose "
-            "until a motion is started.</span></div>"
+            f"PROTECTIVE STOP latched {when}{what}{who}<br>"
+            "<span style='font-weight:400;font-size:14px'>All joints hold. Motions and "
+            "targets are refused until <b>Clear protective stop</b>; the robot then keeps "
+            "this pose until a motion is started.</span></div>"
         )
     chains = r.get("chains") or {}
     if chains:
@@ -81,7 +82,7 @@ def banner_html(f: ViewFrame | None, joints: Sequence[JointMeta]) -> str:
             )
         return (
             f"<div id='jg-banner' data-state='hold' style='{_BANNER};background:{_AMBER}'>"
-            f"✋ HOLDING after an unplanned collision: {'; '.join(parts)}<br>"
+            f"HOLDING after an unplanned collision: {'; '.join(parts)}<br>"
             "<span style='font-weight:400;font-size:14px'>Released "
             f"{html.escape(str(f.config.get('hold_time', '?')))} s after the chain's last "
             "flag (policy hold).</span></div>"

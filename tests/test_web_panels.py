@@ -1,0 +1,168 @@
+"""The view's pure builders: decimation and units of the plots, the event log's rows,
+the stop banner, loop health, link colours and the settings panel's field discovery."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal, get_args
+
+import numpy as np
+import pytest
+
+from detector import DetectorConfig
+from web.colors import PALETTE, STATES, LinkColorer
+from web.panels.events import event_rows, event_table, kind_of
+from web.panels.settings import LABELS, _kind, count_lsb, detector_fields
+from web.panels.status import banner_html, health_html
+from web.plots import decimate, pick_unit
+from web.protocol import JointMeta, ViewFrame
+
+JOINTS = [
+    JointMeta(5, "r_arm_sh_p2", "r_arm_sh_p2_link", "100W"),
+    JointMeta(21, "r_arm_wr_p", "r_arm_wr_p_link", "20W"),
+    JointMeta(27, "torso_y", "chest_link", "200W"),
+]
+
+
+def test_decimate_bounds_the_points_and_keeps_a_one_sample_spike():
+    t = np.arange(3750) * 0.008  # 30 s at 125 Hz
+    x = np.zeros((3750, 2))
+    x[1234, 0] = 7.0
+    x[2000, 1] = -3.0
+    td, xd = decimate(t, x, 300)
+    assert len(td) <= 300 and xd.shape == (len(td), 2)
+    assert xd[:, 0].max() == 7.0 and xd[:, 1].min() == -3.0
+    assert np.all(np.diff(td) >= 0) and td[0] == t[0]
+    t2, x2 = decimate(t[:100], x[:100], 300)  # short: unchanged
+    assert x2.shape == (100, 2)
+    assert len(t2) == 100
+
+
+@pytest.mark.parametrize(
+    ("quantity", "magnitude", "unit"),
+    [
+        ("angle", 2e-4, "µrad"),
+        ("angle", 3e-3, "mrad"),
+        ("angle", 0.8, "rad"),
+        ("torque", 12.0, "N·m"),
+        ("torque_rate", 0.05, "mN·m/s"),
+        ("torque_rate", 40.0, "N·m/s"),
+    ],
+)
+def test_units_follow_the_signal_size(quantity, magnitude, unit):
+    label, factor = pick_unit(quantity, magnitude)
+    assert label == unit
+    assert 0.5 <= magnitude * factor < 1000 or label == "rad"
+
+
+def _frame(**kw) -> ViewFrame:
+    n = len(JOINTS)
+    z, z3 = np.zeros(n), np.zeros((n, 3))
+    base = dict(
+        t=10.0, cycle=1, ready=True, qpos=np.zeros(0), q=z, qd=z, tau=z, q_des=z,
+        tau_filtered=z, values=z3, thresholds=z3, conditions=z3.astype(bool),
+        collision=z.astype(bool), fault=z.astype(bool), planned=z.astype(bool), ranges=z3,
+        excess_torque=z,
+    )  # fmt: skip
+    return ViewFrame(**{**base, **kw})
+
+
+EVENTS = [
+    {
+        "event_id": 1, "t_start": 2.0, "t_end": 2.3, "open": False, "planned": False,
+        "hit_id": None, "joints": [{"id": 27, "t_first": 2.0, "conditions": [1, 1, 0],
+                                    "planned": False}],
+    },
+    {
+        "event_id": 2, "t_start": 5.012, "t_end": 5.11, "open": False, "planned": False,
+        "hit_id": 4,
+        "joints": [
+            {"id": 21, "t_first": 5.012, "conditions": [True, True, True], "planned": False},
+            {"id": 5, "t_first": 5.05, "conditions": [True, False, True], "planned": False},
+        ],
+    },
+    {
+        "event_id": 3, "t_start": 8.0, "t_end": None, "open": True, "planned": True,
+        "hit_id": None, "joints": [{"id": 5, "t_first": 8.0, "conditions": [1, 1, 1],
+                                    "planned": True}],
+    },
+]  # fmt: skip
+HITS = [{"hit_id": 4, "link": "r_arm_wr_p_link", "t_contact": 5.004, "peak_force": 812.4}]
+
+
+def test_event_rows_name_joints_times_conditions_and_the_hit():
+    rows = event_rows(EVENTS, HITS, JOINTS)
+    assert [r.split("data-event='")[1][0] for r in rows] == ["3", "2", "1"]  # newest first
+    hit_row = rows[1]
+    assert "r_arm_wr_p (ID 21) +8 ms" in hit_row and "r_arm_sh_p2 (ID 5) +46 ms" in hit_row
+    assert "peak force 812 N" in hit_row and "hit #4 on r_arm_wr_p_link" in hit_row
+    assert "98 ms" in hit_row and "<b>C3</b>" in hit_row  # duration, condition bits
+    assert "unplanned" in hit_row
+    assert "false alarm" in rows[2] and "no hit matched" in rows[2]
+    assert "planned" in rows[0] and "open" in rows[0] and "<i>(planned)</i>" in rows[0]
+    assert [kind_of(e) for e in EVENTS] == ["false alarm", "unplanned", "planned"]
+
+
+@pytest.mark.parametrize(
+    ("which", "ids"),
+    [("all", ["3", "2", "1"]), ("unplanned", ["2", "1"]), ("planned", ["3"]),
+     ("false alarm", ["1"]), ("matched hit", ["2"])],
+)  # fmt: skip
+def test_event_filter(which, ids):
+    rows = event_rows(EVENTS, HITS, JOINTS, which)
+    assert [r.split("data-event='")[1][0] for r in rows] == ids
+    assert "overflow:auto" in event_table(EVENTS, HITS, JOINTS, which)
+
+
+def test_banner_names_the_stop_its_joints_and_time():
+    f = _frame(
+        stop_latched=True,
+        events=EVENTS,
+        reaction={"latched": True, "stop": {"t": 5.012, "joints": ["r_arm_wr_p"]}},
+    )
+    b = banner_html(f, JOINTS)
+    assert "data-state='stop'" in b and "PROTECTIVE STOP" in b and "position:fixed" in b
+    assert "r_arm_wr_p (ID 21)" in b and "t = 5.01 s" in b and "event #2" in b
+    held = _frame(
+        reaction={"chains": {"right_arm": {"since": 5.0, "flagged": ["r_arm_wr_p"]}}},
+        config={"hold_time": 1.0},
+    )
+    assert "data-state='hold'" in banner_html(held, JOINTS)
+    cleared = _frame(t=12.0, reaction={"last_cleared": 11.0})
+    assert "data-state='cleared'" in banner_html(cleared, JOINTS)
+    assert banner_html(_frame(), JOINTS) == ""
+
+
+def test_health_against_the_target_rate():
+    on = health_html({"cycle_hz": 124.8, "control_dt": 0.008, "compute_ms": {"median": 0.6}})
+    assert "data-state='on rate'" in on and "target 125 Hz" in on
+    behind = health_html({"cycle_hz": 90.0, "control_dt": 0.008})
+    assert "far behind" in behind and "#c8102e" in behind
+    assert "as fast as possible" in health_html({"cycle_hz": 900.0, "control_dt": 0.008,
+                                                 "fast": True})  # fmt: skip
+
+
+def test_planned_contact_is_never_red_and_held_links_are_tinted():
+    c = LinkColorer(np.array([0, 1, 2]), 3, hold=3.0)
+    flags = np.array([True, False, False])
+    codes = c.states(
+        0.0, np.zeros((3, 3), bool), flags, planned=flags, fault=np.zeros(3, bool),
+        held=np.array([False, True, False]),
+    )  # fmt: skip
+    assert [STATES[k] for k in codes] == ["planned_hit", "held", "normal"]
+    assert PALETTE["planned_hit"] != PALETTE["collision"]
+    assert PALETTE["planned"][0] < 150  # not a red
+
+
+def test_settings_follow_detector_config_fields_and_options():
+    fields = dict(detector_fields())
+    assert set(fields) == {f.name for f in dataclasses.fields(DetectorConfig)}
+    assert _kind(fields["fusion"]) == "choice"
+    assert set(get_args(fields["fusion"])) == {"all", "any", "majority"}
+    assert _kind(fields["window"]) == "int" and _kind(fields["scale"]) == "vector3"
+    # A field this panel has no label for still gets an input from its type.
+    assert _kind(Literal["a", "b"]) == "choice" and _kind(float) == "float"
+    assert _kind(tuple[float, ...] | None) == "other"  # per-joint vectors: shown only
+    for name in ("window", "hampel_window", "n_sigmas", "fill", "update", "fusion", "floor"):
+        assert name in LABELS
+    assert 2e-5 < count_lsb() < 3e-5  # rad per count of the coarsest encoder
