@@ -360,8 +360,13 @@ def run_calibrate(args) -> int:
     from detector import DetectorConfig
 
     try:
+        try:
+            seeds = tuple(int(s) for s in str(args.seeds).split(",") if s.strip())
+        except ValueError:
+            msg = f"seeds must be integers separated by commas, got {args.seeds!r}"
+            raise ValueError(msg) from None
         cfg = CalibrationConfig(
-            seeds=tuple(int(s) for s in str(args.seeds).split(",") if s.strip()),
+            seeds=seeds,
             motions=tuple(m.strip() for m in str(args.motions).split(",") if m.strip()),
             seconds=float(args.seconds),
             teleop_seconds=float(args.teleop_seconds),

@@ -94,7 +94,7 @@ def score_recording(recording: Any, flags: np.ndarray, quiet: float = 0.3) -> di
         return None
     ids = recording.joint_ids
     standing = not bool(recording.metadata.get("sim", {}).get("mounted", True))
-    truths = []
+    truths: list[HitTruth] = []
     for h in hits:
         link = str(h.get("link", ""))
         load_path, proximal = frozenset(ids), None
@@ -203,14 +203,45 @@ def _detect(rec: Any, cfg: Any) -> _Flags:
     row = phase_row(rec)
     if row > 0 and cfg.update == "block" and cfg.window == rec.settings.get("window"):
         cuts.insert(1, row)
+    terms = _residual_terms(rec, cfg) if cfg.uses_residual else None
     parts = [
-        detect(rec.q[a:b], rec.qd[a:b], rec.tau[a:b], rec.q_des[a:b], cfg, rec.joint_ids)
+        detect(
+            rec.q[a:b],
+            rec.qd[a:b],
+            rec.tau[a:b],
+            rec.q_des[a:b],
+            cfg,
+            rec.joint_ids,
+            momentum=None if terms is None else terms[0][a:b],
+            beta=None if terms is None else terms[1][a:b],
+        )
         for a, b in itertools.pairwise(cuts)
     ]
     return _Flags(
         np.concatenate([p.collision for p in parts]),
         np.concatenate([p.conditions for p in parts]),
     )
+
+
+def _residual_terms(rec: Any, cfg: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The momentum residual's terms `(p, beta)` `(T, n)` of a recording of the mounted
+    simulated THORMANG3, from its recorded q, qd and q_des on the perturbed model (as the
+    live monitor computes them). Other robots have no model here, and a free-standing
+    recording holds no base velocity or sole forces: a clear error for both."""
+    from sim.dynamics import offline_terms
+    from sim.robot import JOINTS
+
+    if rec.joint_ids != [j.id for j in JOINTS]:
+        raise ValueError(
+            f"mode {cfg.mode!r} needs a dynamic model of the robot; this recording's joints "
+            "are not the simulated THORMANG3's: evaluate the signal modes (mode = conditions)"
+        )
+    if not rec.metadata.get("sim", {}).get("mounted", True):
+        raise ValueError(
+            f"mode {cfg.mode!r} on the free-standing robot needs its base state and sole "
+            "forces, which recordings do not hold: evaluate the signal modes"
+        )
+    return offline_terms({"q": rec.q, "qd": rec.qd, "q_des": rec.q_des}, mounted=True, dt=cfg.dt)
 
 
 def _comparable_from(rec: Any, cfg: Any) -> int:
@@ -245,11 +276,6 @@ def evaluate_recording(
     notes = list(rec.notes)
     if unknown:
         notes.append(f"settings this version does not know, ignored: {', '.join(unknown)}")
-    if cfg.uses_residual:
-        raise ValueError(
-            f"mode {cfg.mode!r} needs the momentum residual's terms, which a recording does "
-            "not hold: evaluate the signal modes"
-        )
     t0 = time.perf_counter()
     series = _detect(rec, cfg)
     detect_s = time.perf_counter() - t0

@@ -32,7 +32,7 @@ def run_recover(args: argparse.Namespace) -> int:
     except RecordingError as e:
         print(f"jointguard recover: {e}", file=sys.stderr)
         return 2
-    span = 0.0 if r.t_start_ns is None else (r.t_end_ns - r.t_start_ns) / 1e9
+    span = 0.0 if r.t_start_ns is None or r.t_end_ns is None else (r.t_end_ns - r.t_start_ns) / 1e9
     how = "the input was complete" if r.cut is None else f"read up to the cut ({r.cut})"
     print(f"jointguard recover: wrote {r.path}: {r.total} messages, {span:.3f} s; {how}")
     return 0

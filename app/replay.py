@@ -127,9 +127,10 @@ def replay_command(
     x = None
     if speed is not None:
         try:
-            x = check_speed(math.inf if speed == "max" else speed)
+            x = check_speed(math.inf if speed == "max" else float(speed))
         except ValueError as e:
             raise InvalidInput("speed", str(e).removeprefix("speed: ")) from None
+    seek_t: float | None = None
     if action == "seek":
         status = src.status()
         lo, hi = status["start"], status["end"]
@@ -137,6 +138,7 @@ def replay_command(
             raise InvalidInput(
                 "t", f"seek needs a time within the recording, {lo:g}..{hi:g} s, got {t!r}"
             )
+        seek_t = float(t)
     elif t is not None:
         raise InvalidInput("t", f"only 'seek' takes a time (action {action!r})")
 
@@ -151,8 +153,8 @@ def replay_command(
             src.pause()
         elif action == "step":
             src.step()
-        elif action == "seek":
-            src.seek(float(t))  # type: ignore[arg-type]
+        elif action == "seek" and seek_t is not None:
+            src.seek(seek_t)
 
     args: dict[str, Any] = {"action": action}
     for key, value in (("t", t), ("speed", speed), ("loop", loop)):

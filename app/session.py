@@ -412,7 +412,10 @@ class Session:
                     j.name: float(np.clip(q[i], j.lower, j.upper))
                     for i, j in enumerate(self._specs)
                 }
-                self._controls.set_targets(pose)
+                try:
+                    self._controls.set_targets(pose)
+                except ValueError:  # never keep a stop latched over it; say so in the log
+                    log.exception("stop clear: could not make the held pose the goal")
             self._reaction.clear_stop(self._t)
             self._reaction_status = self._reaction.status()
             return {"cleared": was, "t": self._t}
@@ -464,10 +467,12 @@ class Session:
         the transport state once applied (a step's cycle runs right after)."""
         args, transport = replay_command(self._source, action, t=t, speed=speed, loop=loop)
 
+        source = replay_source(self._source)
+
         def apply() -> dict[str, Any]:
             transport()
-            self._ended = self._source.ended
-            return self._source.status()
+            self._ended = source.ended
+            return source.status()
 
         return self._call("replay", args, apply, sender)
 

@@ -156,11 +156,11 @@ class SimSource:
         if not wanted:
             self._terms = None
         elif self._terms is None:
-            from sim.dynamics import DynamicsModel, MomentumTerms
+            from sim.dynamics import DynamicsModel, MomentumTerms, Stance
 
             mounted = self._sim.cfg.mounted
             # Standing: the right sole is the root, the left one's F/T is compensated.
-            stance = None if mounted else "right"
+            stance: Stance | None = None if mounted else "right"
             self._terms = MomentumTerms(DynamicsModel(mounted=mounted), self._dt, stance=stance)
 
     @property

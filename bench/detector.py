@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from typing import cast
 
 import numpy as np
 
@@ -61,14 +62,17 @@ class NaiveSliding:
             v = np.stack(
                 [np.abs(q - prev[0]), np.abs(q - q_des), np.abs(tau - prev[2]) / cfg.dt], axis=1
             )
-            flags = (v > thr).all(axis=1)
+            # (n, 3) reduced over axis 1: an (n,) array, never the scalar the stubs allow.
+            flags = cast(np.ndarray, (v > thr).all(axis=1))
         self.win = np.roll(self.win, -1, axis=2)
         self.win[:, :, -1] = cur
         self.k += 1
         return flags
 
 
-def synthetic(cycles: int, n: int, seed: int = 0) -> list[np.ndarray]:
+def synthetic(
+    cycles: int, n: int, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Idle joints with sensor noise, glitches and a few impacts."""
     rng = np.random.default_rng(seed)
     q = rng.normal(0, 2e-4, (cycles, n))
@@ -78,7 +82,7 @@ def synthetic(cycles: int, n: int, seed: int = 0) -> list[np.ndarray]:
     for k in range(500, cycles, 1250):
         tau[k : k + 15, :5] += 3.0
         q[k : k + 15, :5] += 0.01
-    return [q, qd, tau, q.copy()]
+    return q, qd, tau, q.copy()
 
 
 def _stats(us: list[float]) -> tuple[float, float]:

@@ -15,7 +15,7 @@ from detector import DetectorConfig
 from detector.scoring import RunScore, Summary, summarize
 
 from .quality_runs import MOTIONS, RunSpec
-from .quality_score import residual_max, score_file, terms
+from .quality_score import residual_max, scale_false_alarms, score_file, terms
 from .quality_settings import (
     COMMAND_SCALES,
     RESIDUAL_FLOOR,
@@ -81,12 +81,12 @@ def calibrate_residual(cal_paths: list[Path], pool) -> dict[str, list[float]]:
 
 def fit_command_scale(cal_paths: list[Path], pool) -> tuple[float, dict[float, int]]:
     """The smallest of `COMMAND_SCALES` whose command-aware setting raises no false alarm on
-    the calibration runs (the largest if none is clean); and the false alarms of each."""
-    cfgs = {str(sc): command_aware(sc) for sc in COMMAND_SCALES}
+    the contact-free calibration runs (the largest if none is clean); and the false alarms
+    of each."""
     fa = {sc: 0 for sc in COMMAND_SCALES}
-    for _spec, per, _ in _map(pool, score_file, cal_paths, cfgs):
+    for per in _map(pool, scale_false_alarms, cal_paths, command_aware(1.0), COMMAND_SCALES):
         for sc in COMMAND_SCALES:
-            fa[sc] += per[str(sc)].false_alarms
+            fa[sc] += per[sc]
     clean = [sc for sc in COMMAND_SCALES if fa[sc] == 0]
     return (clean[0] if clean else COMMAND_SCALES[-1]), fa
 
@@ -137,8 +137,7 @@ def run_campaign(specs: list[RunSpec], paths: list[Path], args) -> Results:
         _map(pool, terms, paths)  # the residual's model terms, once per run (cached)
         timings["terms"] = time.monotonic() - t0
         thresholds = calibrate_residual(cal_free, pool)
-        cal_all = [p for s, p in zip(specs, paths) if s.role == "calibrate"]
-        scale, scale_fa = fit_command_scale(cal_all, pool)
+        scale, scale_fa = fit_command_scale(cal_free, pool)
         timings["calibration"] = time.monotonic() - t0 - timings["terms"]
         configs: dict[str, dict[str, DetectorConfig]] = {}
         for st in SETTINGS:

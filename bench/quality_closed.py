@@ -91,6 +91,7 @@ def closed_loop_run(
         "held_s": held_cycles * s.cfg.control_dt,
         "travel": travel,
         "seconds": seconds,
+        "hit_plan": ", ".join(f"{link} at {at:g} s" for at, link, _ in sorted(hits)),
     }
 
 
@@ -121,8 +122,8 @@ def closed_loop_lines(res) -> list[str]:
     lines = [
         "## Closed loop under the `hold` policy (mounted, seed 140)",
         "",
-        f"{res.closed_loop[0]['seconds']:g} s per motion with hard hits "
-        f"({res.closed_loop[0]['hits']} per run: right wrist at 5 s, head at 12 s); "
+        f"{res.closed_loop[0]['seconds']:g} s per motion with {res.closed_loop[0]['hits']} "
+        f"hard hit(s) ({res.closed_loop[0]['hit_plan']}); "
         "Simulator + `Detector.step` + `EventTracker` + `app.reaction.Reaction` (hold 1 s). "
         "Self-triggered = events not starting within 1 s of a hit's contact. Completion = "
         "commanded joint travel under `hold` ÷ the same run under `monitor`.",

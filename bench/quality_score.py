@@ -121,6 +121,39 @@ def flags_of(path: Path, a: dict, cfg: DetectorConfig, p, beta) -> np.ndarray:
     return s.collision
 
 
+def _residual_part(cfg: DetectorConfig) -> DetectorConfig:
+    """The residual-only setting with `cfg`'s observer (its conditions do not matter)."""
+    res = {f: getattr(cfg, f) for f in cfg.to_dict() if f.startswith("residual_")}
+    return DetectorConfig(mode="residual", **res)
+
+
+def scale_false_alarms(path: Path, base: DetectorConfig, scales) -> dict[float, int]:
+    """False alarms of `base` with thresholds × each of `scales` over the run at `path`,
+    from ONE detector pass (scale 1, floor 0): thresholds `max(T·b·s, floor·b)` for each
+    scale, up to rounding at exact ties (for fitting only; reported runs use `detect`)."""
+    from detector.command import grace_series
+    from detector.identify import fuse
+
+    a = load(path)
+    spec = spec_of(a)
+    t = a["t"]
+    start = np.searchsorted(t, WARMUP)
+    one = base.replace(scale=(1.0, 1.0, 1.0), floor=(0.0, 0.0, 0.0))
+    s = detect(a["q"], a["qd"], a["tau"], a["q_des"], one, a["joint_ids"])
+    own, boost = grace_series(a["q_des"], base)
+    floor = np.asarray(base.floor) * boost[..., None]
+    hits = truths(a, spec)
+    exclude = self_contact_spans(t, a["self_contact"])
+    out = {}
+    for sc in scales:
+        thr = np.maximum(s.thresholds * sc, floor)
+        cond = (s.values > thr) & s.joint_ready[..., None]
+        flags = fuse(cond, base.fusion) & ~own & ~s.fault & s.ready[:, None]
+        run = score_run(t[start:], flags[start:], a["joint_ids"], hits, exclude=exclude)
+        out[sc] = run.false_alarms
+    return out
+
+
 def score_file(
     path: Path, configs: dict[str, DetectorConfig], scoring: ScoringConfig | None = None
 ) -> tuple[dict, dict[str, RunScore], dict[str, np.ndarray]]:
@@ -139,7 +172,14 @@ def score_file(
     out: dict[str, RunScore] = {}
     packed: dict[str, np.ndarray] = {}
     for name, cfg in configs.items():
-        flags = flags_of(path, a, cfg, p, beta)[start:]
+        if cfg.mode == "either":
+            # Exactly the OR of the two flags `detect` would fuse (no faults in these runs):
+            # both halves are cached as settings of their own.
+            parts = (cfg.replace(mode="conditions"), _residual_part(cfg))
+            flags = flags_of(path, a, parts[0], p, beta) | flags_of(path, a, parts[1], p, beta)
+            flags = flags[start:]
+        else:
+            flags = flags_of(path, a, cfg, p, beta)[start:]
         out[name] = score_run(
             t[start:], flags, a["joint_ids"], hits, scoring, group=group_of(spec), exclude=exclude
         )

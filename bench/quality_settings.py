@@ -26,8 +26,8 @@ FLOOR = (LSB_FLOOR, LSB_FLOOR, 0.0)
 CONTACT_LEVEL, COLLISION_LEVEL = 0.10, 0.30
 TORQUE_LIMIT = np.array([j.servo_class.torque_limit for j in robot.JOINTS])
 RESIDUAL_SAFETY, RESIDUAL_FLOOR = 1.5, 0.1  # as `jointguard calibrate` (configs/residual.toml)
-#: Scales tried for `command-aware` on the calibration runs; the smallest without a false
-#: alarm there is used.
+#: Scales tried for `command-aware` on the contact-free calibration runs; the smallest
+#: without a false alarm there is used.
 COMMAND_SCALES = (1.5, 2.0, 2.5, 3.0)
 
 
@@ -127,16 +127,6 @@ SETTINGS: tuple[Setting, ...] = (
         "tracking",
         "floor + condition 1 on Δ(Pc − Pd)",
         _fixed(_BASE.replace(condition1="tracking")),
-    ),
-    Setting(
-        "grace",
-        "sliding-1.25 + grace 0.15 s (×2 body-wide)",
-        _fixed(SLIDING_125.replace(grace=0.15, grace_scale=2.0)),
-    ),
-    Setting(
-        "command-aware-all",
-        "Δ(Pc − Pd) + sliding + scale 1.25 + grace 0.15 s (×2), all 3",
-        _fixed(COMMAND_AWARE_ALL),
     ),
     Setting(
         "command-aware",

@@ -15,6 +15,7 @@ import argparse
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -34,9 +35,9 @@ def main() -> None:
     hand_over: list[float] = []
     on_cycle = s.recorder.on_cycle
 
-    def timed(c) -> None:
+    def timed(cycle: Any) -> None:
         t0 = time.perf_counter()
-        on_cycle(c)
+        on_cycle(cycle)
         hand_over.append(time.perf_counter() - t0)
 
     s.recorder.on_cycle = timed  # type: ignore[method-assign]
@@ -45,6 +46,8 @@ def main() -> None:
     with s:
         s.start_recording(sender="bench")
         writer = s.recorder._last
+        if writer is None:
+            raise RuntimeError("start_recording did not open a writer")
         while s.t < duration:
             time.sleep(0.5)
         st = s.stop_recording(sender="bench")

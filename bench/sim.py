@@ -18,10 +18,13 @@ import statistics
 import time
 
 from sim import SimConfig, Simulator
+from sim.config import MotionName
 from sim.mallet import INTENSITY_SPEED
 
 
-def _speed(motion: str, cycles: int, repeats: int, hits: bool = False) -> tuple[float, float]:
+def _speed(
+    motion: MotionName, cycles: int, repeats: int, hits: bool = False
+) -> tuple[float, float]:
     """Median cycles/s over ``repeats``, by wall clock and by this process's CPU time."""
     wall, cpu = [], []
     for r in range(repeats):
@@ -46,7 +49,10 @@ def _hit_table() -> None:
             s.hit(link, intensity=intensity)
             s.run(0.3)
             rec = s.hits[0]
-            dur = (rec.t_end - rec.t_contact) * 1e3 if rec.t_end is not None else float("nan")
+            if rec.t_end is not None and rec.t_contact is not None:
+                dur = (rec.t_end - rec.t_contact) * 1e3
+            else:
+                dur = float("nan")
             print(
                 f"{link:18s} {intensity:9s} {speed:6.1f} {rec.peak_force:8.1f} "
                 f"{rec.impulse:12.3f}   contact {dur:.0f} ms"
@@ -65,11 +71,12 @@ def main() -> None:
         f"{'scenario':22s} {'cycles/s':>10s} {'real-time x':>12s}"
         f" {'cycles/s CPU':>13s} {'real-time x CPU':>16s}"
     )
-    for label, motion, hits in (
+    scenarios: tuple[tuple[str, MotionName, bool], ...] = (
         ("idle", "idle", False),
         ("head_sweep", "head_sweep", False),
         ("idle + hit every 1 s", "idle", True),
-    ):
+    )
+    for label, motion, hits in scenarios:
         wall, cpu = _speed(motion, args.cycles, args.repeats, hits)
         print(f"{label:22s} {wall:10.0f} {wall * dt:12.1f} {cpu:13.0f} {cpu * dt:16.1f}")
     if args.hits:

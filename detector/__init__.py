@@ -12,7 +12,7 @@ numpy/scipy only; no I/O.
 """
 
 from .batch import detect
-from .config import DetectorConfig, Fill, Fusion, Update
+from .config import DetectorConfig, Fill, Fusion, Mode, Update
 from .core import Detector
 from .events import CollisionEvent, EventConfig, EventJoint, EventTracker, PlannedContact
 from .hampel import MAD_SCALE, HampelResult, hampel_filter
@@ -29,6 +29,7 @@ __all__ = [
     "Fill",
     "Fusion",
     "HampelResult",
+    "Mode",
     "PlannedContact",
     "Series",
     "StepOutput",

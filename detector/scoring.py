@@ -127,13 +127,15 @@ class RunScore:
 
 
 def event_onsets(t: np.ndarray, any_flag: np.ndarray, quiet: float) -> np.ndarray:
-    """Indices of the cycles that open an event: `any_flag` `(T,)` set, and no flag in the
-    `quiet` s before (`t` `(T,)` s, increasing)."""
+    """Indices of the cycles that open an event (`any_flag` `(T,)`, `t` `(T,)` s,
+    increasing), as `EventTracker` opens them: a flag opens a new event when a cycle
+    without flags came at least `quiet` s after the previous flag (it closed the event)."""
     idx = np.flatnonzero(any_flag)
     if idx.size == 0:
         return idx
-    gap = np.diff(t[idx]) >= quiet
-    return idx[np.r_[True, gap]]
+    # The cycle before each next flag is unflagged when the flags are not adjacent.
+    closed = t[idx[1:] - 1] - t[idx[:-1]] >= quiet
+    return idx[np.r_[True, closed]]
 
 
 def _check(t: np.ndarray, flags: np.ndarray, joint_ids: np.ndarray) -> None:

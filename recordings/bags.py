@@ -93,7 +93,7 @@ def read_bag(
     store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
     try:
         with AnyReader([path], default_typestore=store) as reader:
-            topics = {name: info.msgtype for name, info in reader.topics.items()}
+            topics = {name: info.msgtype or "" for name, info in reader.topics.items()}
             state_topic = _state_topic(path, topics, cfg.state_topic)
             desired_topic = _desired_topic(path, topics, cfg.desired_topic, state_topic)
             state, desired = _read(reader, path, topics, state_topic, desired_topic, progress)

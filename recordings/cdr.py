@@ -15,6 +15,7 @@ import functools
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -27,7 +28,11 @@ _STAMP = struct.Struct("<iI")
 #: Field kinds after the header: scalars "bool"; arrays "string[]", "int32[]", "float64[]",
 #: "bool[]".
 FieldKind = str
-_DTYPES = {"float64[]": np.dtype("<f8"), "int32[]": np.dtype("<i4"), "bool[]": np.dtype("u1")}
+_DTYPES: dict[str, np.dtype[Any]] = {
+    "float64[]": np.dtype("<f8"),
+    "int32[]": np.dtype("<i4"),
+    "bool[]": np.dtype("u1"),
+}
 
 
 class CdrError(ValueError):
@@ -272,7 +277,7 @@ def _decode_each(
         if kind == "string[]":
             out.append(col[0])
             continue
-        lengths = {np.size(c) for c in col}
+        lengths = {np.asarray(c).size for c in col}
         if len(lengths) != 1:
             raise CdrError(f"field {i} has different lengths across messages: {sorted(lengths)}")
         out.append(np.asarray(col))

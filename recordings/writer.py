@@ -50,7 +50,7 @@ class RecordingWriter:
     ) -> None:
         self.cfg = cfg = cfg or WriterConfig()
         self.info = info
-        self.path = None if hasattr(output, "write") else Path(output)  # type: ignore[arg-type]
+        self.path = None if hasattr(output, "write") else Path(output)
         self.name = self.path.name if self.path is not None else "<stream>"
         self._output = output
         self._events_fn, self._hits_fn = events, hits

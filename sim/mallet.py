@@ -33,8 +33,8 @@ from .robot import LINKS
 
 HitStatus = Literal["pending", "flying", "contact", "done", "missed"]
 
-INTENSITY_SPEED: dict[str, float] = {"light": 1.0, "medium": 2.0, "hard": 4.0}
-INTENSITY_IMPULSE: dict[str, float] = {"light": 0.6, "medium": 1.2, "hard": 2.4}
+INTENSITY_SPEED: dict[Intensity, float] = {"light": 1.0, "medium": 2.0, "hard": 4.0}
+INTENSITY_IMPULSE: dict[Intensity, float] = {"light": 0.6, "medium": 1.2, "hard": 2.4}
 STANDOFF = 0.03  # m between the face and the point at launch
 MISS_AFTER = 0.5  # s
 CONTACT_GAP_STEPS = 3

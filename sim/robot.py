@@ -196,8 +196,9 @@ _EXTRA_BOXES: dict[str, tuple[Box, ...]] = {
 def _parse_boxes(text: str, link: str) -> tuple[Box, ...]:
     boxes = []
     for m in _BOX.finditer(text or ""):
-        size = tuple(abs(v) for v in _vec(m.group(1)))  # one CSV row has a negative edge
-        boxes.append(Box(size, _vec(m.group(2)), _vec(m.group(3))))  # type: ignore[arg-type]
+        x, y, z = _vec(m.group(1))
+        size = (abs(x), abs(y), abs(z))  # one CSV row has a negative edge
+        boxes.append(Box(size, _vec(m.group(2)), _vec(m.group(3))))
     return tuple(boxes) + _EXTRA_BOXES.get(link, ())
 
 
@@ -304,8 +305,10 @@ def chain_links(link: str) -> list[str]:
     if link not in LINKS:
         raise ValueError(f"unknown link {link!r}")
     out = [link]
-    while LINKS[out[-1]].parent is not None:
-        out.append(LINKS[out[-1]].parent)  # type: ignore[arg-type]
+    parent = LINKS[link].parent
+    while parent is not None:
+        out.append(parent)
+        parent = LINKS[parent].parent
     return out
 
 
@@ -347,14 +350,31 @@ DEFAULT_POSE: dict[str, float] = {
 }
 
 
-def detector_calibration() -> dict[str, tuple[float, float, float]]:
-    """Detector settings that calibrate the paper's preset to these sensors.
+def detector_calibration() -> dict[str, object]:
+    """The simulator's detector settings: the winner of the quality campaign
+    (``python -m bench.quality``, docs/reports/quality-latest.md), as
+    ``DetectorConfig`` fields on top of the paper's preset.
 
-    A position change or tracking error must exceed 2.5 counts of the coarsest
-    encoder (the 20 W servos') to count: at rest the encoders flicker by one
-    count, and without a floor that flicker, meeting torque noise by chance,
-    flags an idle joint about once a second. Impacts move joints by hundreds
-    of counts, so the floor costs no detection (tests/test_sim_detector.py).
+    - ``floor``: a position change or tracking error must exceed 2.5 counts of the
+      coarsest encoder (the 20 W servos'): at rest the encoders flicker by one count.
+    - ``condition1 = "tracking"``: condition 1 on the change of the tracking error, which
+      a commanded acceleration does not move and an impact does.
+    - ``update = "sliding"``, ``scale``: thresholds follow the motion every cycle, with a
+      margin fitted on the campaign's calibration runs (seeds < 100).
+    - ``fusion = "majority"``: two of the three conditions.
+    - ``grace``: 0.15 s after a commanded change (new target, hold, resume) the joint's
+      own flag is silent and every joint's thresholds are doubled, so that a reaction
+      cannot feed itself.
     """
     lsb = max(s.position_lsb for s in SERVO_CLASSES.values())
-    return {"floor": (2.5 * lsb, 2.5 * lsb, 0.0)}
+    scale = 3.0  # fitted by the campaign on its calibration seeds
+    return {
+        "floor": (2.5 * lsb, 2.5 * lsb, 0.0),
+        "condition1": "tracking",
+        "update": "sliding",
+        "scale": (scale, scale, scale),
+        "fusion": "majority",
+        "grace": 0.15,
+        "grace_jerk": 3.0,
+        "grace_scale": 2.0,
+    }

@@ -134,7 +134,8 @@ def test_presets_bring_back_the_paper_and_the_shipped_default(session, client):
     from detector import DetectorConfig
     from sim.robot import detector_calibration
 
-    start = client.get("/api/config").json()
+    # Earlier tests share this session: "startup" is how it started, whatever they changed.
+    start = client.put("/api/config", json={"preset": "startup"}).json()
     try:
         r = client.put("/api/config", json={"preset": "paper", "window": 30})
         assert r.status_code == 200, r.text

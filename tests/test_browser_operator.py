@@ -29,7 +29,7 @@ from web.panels.status import PANEL_GAP_PX
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
-VIEWPORT = {"width": 1100, "height": 700}
+VIEWPORT = {"width": 900, "height": 640}  # fewer pixels: SwiftShader renders on the CPU
 WRIST = "r_arm_wr_p_link"
 QUIET = {"floor": list(detector_calibration()["floor"]), "policy": "monitor"}
 
@@ -59,6 +59,13 @@ BANNER_BOX = """
   }
   return null;
 })()
+"""
+
+
+# The y-axis tick labels each uPlot chart shows now (viser's `__viserTestpoints` hook).
+Y_TICKS = """
+(() => Object.values((window.__viserTestpoints || {}).uplots || {})
+  .map(x => (x.chart.axes[1]._values || []).map(String)))()
 """
 
 
@@ -152,10 +159,9 @@ def test_stop_banner_refusal_clear_and_the_pose_holds(page, api):
         assert box and box["x"] <= 1 and box["y"] <= 1
         assert box["width"] >= VIEWPORT["width"] - PANEL_GAP_PX - 1
 
-        dismiss_notifications(page)  # toasts stack over the top-left corner
-
-        def top_red():
-            img = shot(page)[int(box["y"]) + 2 : int(box["y"] + box["height"]) - 2, 20:600]
+        def top_red():  # right of the toasts, which stack over the top-left corner
+            y0, y1 = int(box["y"]) + 2, int(box["y"] + box["height"]) - 2
+            img = shot(page)[y0:y1, 330 : int(box["width"]) - 10]
             r, g, b = (img[..., k].astype(int) for k in range(3))
             return ((r > 170) & (g < 60) & (b < 80)).mean() > 0.5
 
@@ -164,7 +170,6 @@ def test_stop_banner_refusal_clear_and_the_pose_holds(page, api):
         # Latched: a motion is refused, in the API (409 with the reason) and in the page.
         r = api.post("/api/motion", json={"name": "wave"})
         assert r.status_code == 409 and "protective stop" in r.json()["detail"]
-        dismiss_notifications(page)
         _tab(page, "Control")
         page.get_by_role("button", name="Run this motion").click()
         alert = page.get_by_role("alert").filter(has_text="protective stop")
@@ -174,7 +179,6 @@ def test_stop_banner_refusal_clear_and_the_pose_holds(page, api):
         # Clear it in the page once the hit is over: one clear is enough (the policy is
         # still `stop`), and the robot keeps its pose instead of resuming a motion.
         wait_for(lambda: not any(e["open"] for e in api.get("/api/events").json()), timeout=20)
-        dismiss_notifications(page)
         page.get_by_role("button", name="Clear protective stop").click()
         wait_for(lambda: not api.get("/api/health").json()["stop_latched"], timeout=20)
         page.locator("#jg-banner[data-state='cleared'] >> visible=true").first.wait_for()
@@ -207,6 +211,33 @@ def test_plot_tick_labels_differ_and_carry_units(page, api):
     texts = page.evaluate("Array.from(window.__jgPlotText || [])")
     assert "session time (s)" in texts
 
+    # Per chart, the y ticks uPlot computed now (viser's test hook exposes each chart):
+    # never all the same label.
+    def y_ticks():
+        per_chart = page.evaluate(Y_TICKS)
+        return (
+            per_chart if len(per_chart) == 4 and all(len(set(v)) >= 2 for v in per_chart) else None
+        )
+
+    wait_for(y_ticks, timeout=30, every=0.5, what="distinct y tick labels on every chart")
+
+    # Jump to the hit's event from the log: the plots freeze on it.
+    ev = wait_for(lambda: [e for e in api.get("/api/events").json() if not e["planned"]])[-1]
+    field = page.get_by_label("event #", exact=True)
+    field.fill(str(ev["event_id"]))
+    field.press("Tab")
+    page.get_by_role("button", name="Plot this event").click()
+    wait_for(
+        lambda: all(
+            f"event #{ev['event_id']}" in t
+            for t in page.locator(".uplot .u-title").all_inner_texts()
+        ),
+        timeout=30,
+        what="the plots frozen on the event",
+    )
+    assert page.get_by_label("freeze").is_checked()
+    page.get_by_role("button", name="Back to live").click()
+
 
 def test_event_log_row_names_the_joints_and_the_peak_force(page, api):
     before = {h["hit_id"] for h in api.get("/api/hits").json()}
@@ -224,7 +255,6 @@ def test_event_log_row_names_the_joints_and_the_peak_force(page, api):
 
     ev = wait_for(event, timeout=30, what="a closed event matched to the hit")
     names = {j["id"]: j["name"] for j in api.get("/api/robot").json()["joints"]}
-    dismiss_notifications(page)
     _tab(page, "Control")
     page.get_by_role("button", name="Open the event log (wide)").click()
     rows = page.locator(f"#jg-events tr[data-event='{ev['event_id']}'] >> visible=true")
@@ -240,7 +270,6 @@ def test_event_log_row_names_the_joints_and_the_peak_force(page, api):
 
 
 def test_planned_contact_is_drawn_in_its_own_colour(page, api):
-    dismiss_notifications(page)
     _tab(page, "Control")
     page.get_by_text("Planned contact", exact=True).click()
     # viser's text input has no id for its label: find it next to the label.
@@ -259,7 +288,7 @@ def test_planned_contact_is_drawn_in_its_own_colour(page, api):
         timeout=30,
         what="the view marking the planned link",
     )
-    dismiss_notifications(page)
+    dismiss_notifications(page)  # toasts stack over the top-left, where the right arm is
     scene = Scene(api, VIEWPORT["width"], VIEWPORT["height"])
     xy = scene.pixel(scene.link_centre("r_arm_sh_p2_link"))
 
@@ -274,7 +303,6 @@ def test_planned_contact_is_drawn_in_its_own_colour(page, api):
 
 
 def test_refused_settings_revert_in_the_page(page, api):
-    dismiss_notifications(page)
     _tab(page, "Settings")
     before = api.get("/api/config").json()
     field = page.get_by_label("Hampel window Ws (samples)")
@@ -289,7 +317,6 @@ def test_refused_settings_revert_in_the_page(page, api):
     # A dropdown refused (a residual mode needs calibrated thresholds) reverts too.
     if before.get("residual_threshold") is not None:
         pytest.skip("thresholds calibrated: the residual mode would be accepted")
-    dismiss_notifications(page)
     mode = page.get_by_label("detection mode")
     mode.click()
     page.get_by_role("option", name="residual", exact=True).click()

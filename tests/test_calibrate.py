@@ -64,4 +64,6 @@ def test_calibrate_refuses_bad_options(tmp_path, capsys):
     assert run_calibrate(_args("--out", str(out), "--median", "4")) == 2
     assert "residual_median must be an odd" in capsys.readouterr().err
     assert run_calibrate(_args("--out", str(out), "--seconds", "0")) == 2
+    assert run_calibrate(_args("--out", str(out), "--seeds", "1,x")) == 2
+    assert "seeds must be integers" in capsys.readouterr().err
     assert not out.exists()

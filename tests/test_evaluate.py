@@ -126,3 +126,21 @@ def test_evaluate_recording_reproduces_recorded_flags_with_recorded_settings():
     report = evaluate_recording(rec)
     assert report["recorded"]["identical"] is True
     assert report["recorded"]["flagged_cycles"] == report["flagged_cycles"] > 0
+
+
+def test_the_residual_mode_evaluates_a_recording_of_the_simulated_robot(files, tmp_path):
+    out = tmp_path / "residual.json"
+    argv = ["evaluate", str(files["ours"]), "--config", "configs/residual.toml"]
+    assert main([*argv, "--json", str(out)]) == 0
+    (report,) = json.loads(out.read_text())["files"]
+    assert report["settings"]["mode"] != "conditions"
+    assert report["score"]["hits"] == 1 and report["score"]["recall"] == 1.0
+    # A THORMANG3 bag has the model too; a robot that is not ours has none: refused.
+    assert main(["evaluate", str(files["bag"]), "--config", "configs/residual.toml"]) == 0
+    from types import SimpleNamespace
+
+    from app.evaluate import _residual_terms
+
+    other = SimpleNamespace(joint_ids=[1, 2], metadata={})
+    with pytest.raises(ValueError, match="not the simulated THORMANG3"):
+        _residual_terms(other, DetectorConfig(mode="residual", residual_threshold=(1.0, 1.0)))

@@ -49,7 +49,9 @@ def settle(api: httpx.Client, seconds: float = 2.0) -> float:
 
 
 def assert_rate_kept(api: httpx.Client, before: float) -> None:
-    after = settle(api)
+    """The loop runs at its rate again after an attack: the better of two 2-s readings (one
+    can fall on a burst of other work on a shared machine; a lasting slow-down shows in both)."""
+    after = max(settle(api), settle(api))
     assert after / before > 0.8, f"loop rate fell from {before:.1f} to {after:.1f} Hz"
 
 

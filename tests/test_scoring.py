@@ -128,3 +128,16 @@ def test_bad_input_is_refused():
         score_run(t[::-1], f, IDS, [])
     with pytest.raises(ValueError, match="detect_within"):
         ScoringConfig(detect_within=-1)
+
+
+def test_event_onsets_match_the_event_tracker_on_random_flags():
+    from detector import EventConfig, EventTracker
+
+    rng = np.random.default_rng(5)
+    t = DT * np.arange(1, 3001)
+    flags = rng.random((3000, 2)) < 0.01
+    tracker = EventTracker(EventConfig(quiet=0.3), joint_ids=[1, 2])
+    for k in range(len(t)):
+        tracker.update(float(t[k]), flags[k], np.zeros((2, 3), dtype=bool))
+    starts = [e.t_start for e in tracker.events]
+    assert t[event_onsets(t, flags.any(axis=1), 0.3)].tolist() == starts

@@ -166,3 +166,16 @@ def test_settings_follow_detector_config_fields_and_options():
     for name in ("window", "hampel_window", "n_sigmas", "fill", "update", "fusion", "floor"):
         assert name in LABELS
     assert 2e-5 < count_lsb() < 3e-5  # rad per count of the coarsest encoder
+
+
+def test_kept_marks_are_those_of_the_latest_collision():
+    c = LinkColorer(np.array([0, 1, 2]), 3, hold=0.5)
+    c.note(0.0, np.array([True, False, False]))
+    c.sticky = True  # turning it on starts clean: the old mark is not brought back
+    z3, z = np.zeros((3, 3), bool), np.zeros(3, bool)
+    assert not c.states(5.0, z3, z, z, z).any()
+    c.note(10.0, np.array([False, True, False]))
+    c.note(10.3, np.array([False, False, True]))  # the same collision spreading
+    assert list(c.states(60.0, z3, z, z, z)) == [0, 5, 5]  # kept long after `hold`
+    c.note(70.0, np.array([True, False, False]))  # a new hit replaces them
+    assert list(c.states(80.0, z3, z, z, z)) == [5, 0, 0]

@@ -54,7 +54,23 @@ class LinkColorer:
         self._n = n_links
         self._hold = hold
         self._last_hit = np.full(n_links, -np.inf)
-        self.sticky = False  # keep collision marks until `reset` (operator's choice)
+        self._last_note = -np.inf
+        self._sticky = False
+
+    @property
+    def sticky(self) -> bool:
+        """Keep the marks of the latest collision until `reset` (the operator's choice).
+        Turning it on starts clean; a collision more than `BURST_GAP` s after the last
+        mark replaces the kept marks, so they are always those of the hit at hand."""
+        return self._sticky
+
+    @sticky.setter
+    def sticky(self, on: bool) -> None:
+        if on and not self._sticky:
+            self.reset()
+        self._sticky = bool(on)
+
+    BURST_GAP = 1.0  # s without a new mark after which a new collision is a new one
 
     def note(self, now: float, joints: np.ndarray) -> None:
         """Mark links of the joints in `joints` ((n,) bool, or column indices)
@@ -63,6 +79,9 @@ class LinkColorer:
         if idx.dtype == bool:
             idx = np.flatnonzero(idx)
         if idx.size:
+            if self._sticky and now - self._last_note > self.BURST_GAP:
+                self._last_hit[:] = -np.inf  # a new collision: drop the previous one's marks
+            self._last_note = now
             self._last_hit[self._joint_link[idx]] = now
 
     def states(
@@ -95,6 +114,7 @@ class LinkColorer:
 
     def reset(self) -> None:
         self._last_hit[:] = -np.inf
+        self._last_note = -np.inf
 
 
 def color_of(code: int) -> tuple[int, int, int]:

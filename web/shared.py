@@ -70,6 +70,7 @@ class SharedPanels:
         live.on_click(lambda _: self._go_live())
         self.buffer = SignalBuffer(cfg.plot_history, len(self._joints))
         self._last: dict[str, str] = {}
+        self._events_key: tuple = ()
         self._followed: object = None  # event id the plot joint last followed
         self._span: tuple[float, float] | None = None  # frozen window (s), None: live
         self._span_tag = ""
@@ -89,7 +90,13 @@ class SharedPanels:
         self.recording.update(f.health.get("recording"))
         self._set("table", self._table, joint_table(self._joints, f))
         which = str(self._filter.value)
-        self._set("events", self._events, event_table(f.events, f.hits, self._joints, which))
+        # The session replaces these snapshots, never mutates them: rebuild on a new one.
+        # (Holding the objects themselves, not their ids, which could be reused.)
+        key = (f.events, f.hits, which)
+        old = self._events_key
+        if not old or old[0] is not key[0] or old[1] is not key[1] or old[2] != which:
+            self._events_key = key
+            self._set("events", self._events, event_table(f.events, f.hits, self._joints, which))
         self._follow(f)
 
     def _follow(self, f: ViewFrame) -> None:

@@ -98,7 +98,8 @@ class ControlPanel:
         self.sticky = gui.add_checkbox(
             "keep collision marks",
             bool(marks.sticky),
-            hint="collided links stay red until 'Clear marks' (for every viewer)",
+            hint="the latest collision's links stay red until 'Clear marks' or the next "
+            "collision (for every viewer)",
         )
         self.sticky.on_update(
             lambda ev: (

@@ -19,7 +19,7 @@ from ..protocol import JointMeta
 
 EventFilter = Literal["all", "unplanned", "planned", "false alarm", "matched hit"]
 FILTERS: tuple[str, ...] = get_args(EventFilter)
-MAX_ROWS = 200  # newest rows sent to the browser (the whole log is in GET /api/events)
+MAX_ROWS = 100  # newest rows sent to the browser (the whole log is in GET /api/events)
 
 _CSS = (
     "<style>.jgev{border-collapse:collapse;font:12px system-ui,sans-serif;width:100%}"
@@ -148,6 +148,7 @@ class EventLogWindow:
         self._html = None
         self._filter = None
         self._last = ""
+        self._seen: tuple = ()
 
     @property
     def is_open(self) -> bool:
@@ -174,7 +175,12 @@ class EventLogWindow:
         """Redraw from the newest events and hits (only if the table changed)."""
         if self._html is None or self._filter is None:
             return
-        text = event_table(events, hits, self._joints, str(self._filter.value), "60vh")
+        which = str(self._filter.value)
+        seen = self._seen
+        if self._last and seen and seen[0] is events and seen[1] is hits and seen[2] == which:
+            return  # the same snapshots (replaced, never mutated, by the session)
+        self._seen = (events, hits, which)
+        text = event_table(events, hits, self._joints, which, "60vh")
         if text != self._last:
             self._last = text
             self._html.content = text

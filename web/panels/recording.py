@@ -71,5 +71,13 @@ class RecordingControls:
     def __init__(self, gui: viser.GuiApi, guard: Guard, backend: MonitorBackend) -> None:
         self.start = gui.add_button("Start recording", hint="record the session to MCAP")
         self.stop = gui.add_button("Stop recording", hint="finish the MCAP file")
-        self.start.on_click(lambda _: guard("Start recording", backend.start_recording))
-        self.stop.on_click(lambda _: guard("Stop recording", backend.stop_recording))
+
+        # viser's callbacks return None (or a coroutine); the guard's bool is not for viser.
+        def start(_: Any) -> None:
+            guard("Start recording", backend.start_recording)
+
+        def stop(_: Any) -> None:
+            guard("Stop recording", backend.stop_recording)
+
+        self.start.on_click(start)
+        self.stop.on_click(stop)

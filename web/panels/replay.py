@@ -61,7 +61,10 @@ def flags_text(joints: Sequence[JointMeta], f: ViewFrame | None) -> str:
     rec = np.asarray(f.recorded_collision, dtype=bool)
 
     def ids(mask: np.ndarray) -> str:
-        return ", ".join(f"{joints[i].id} {joints[i].name}" for i in np.flatnonzero(mask)) or "—"
+        return (
+            ", ".join(f"{joints[i].id} {joints[i].name}" for i in np.flatnonzero(mask).tolist())
+            or "—"
+        )
 
     differ = "" if (new == rec).all() else " · **differ**"
     return f"flags now: {ids(new)}  \nrecorded: {ids(rec)}{differ}"
@@ -89,9 +92,11 @@ class ReplayPanel:
             self._play = gui.add_button("Play", hint="play from here (from the start if ended)")
             self._pause = gui.add_button("Pause")
             self._step = gui.add_button("Step", hint="one cycle forward (pauses)")
-            self._speed = gui.add_dropdown("speed", SPEEDS, initial_value=_nearest(status["speed"]))
+            self._speed: viser.GuiDropdownHandle[str] = gui.add_dropdown(
+                "speed", SPEEDS, initial_value=_nearest(status["speed"])
+            )
             step = max(float(status["duration"]) / 1000.0, 1e-3)
-            self._slider = gui.add_slider(
+            self._slider: viser.GuiSliderHandle[float] = gui.add_slider(
                 "position (s)",
                 min=float(status["start"]),
                 max=float(status["end"]),
@@ -167,11 +172,12 @@ class ReplayPanel:
         pos = float(st["position"])
         if self._last.get("slider") != pos:
             self._last["slider"] = pos
-            self._slider.value = min(max(pos, self._slider.min), self._slider.max)
+            # viser 1.1.1 defines `value`'s setter apart from its getter: mypy sees no setter.
+            self._slider.value = min(max(pos, self._slider.min), self._slider.max)  # type: ignore[misc]
         speed = _nearest(st["speed"])
         if self._last.get("speed") != speed:
             self._last["speed"] = speed
-            self._speed.value = speed
+            self._speed.value = speed  # type: ignore[misc]  # viser: setter unseen, as above
 
     def _set(self, key: str, handle: Any, text: str) -> None:
         if self._last.get(key) != text:

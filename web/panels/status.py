@@ -19,7 +19,7 @@ CLEARED_NOTE_S = 15.0  # s of session time the "stop cleared, holding the pose" 
 PANEL_GAP_PX = 408
 _BANNER = (
     f"position:fixed;top:0;left:0;right:{PANEL_GAP_PX}px;z-index:1;pointer-events:none;"
-    "padding:6px 14px;font:600 17px/1.35 system-ui,sans-serif;color:#fff;"
+    "padding:5px 12px;font:600 15px/1.3 system-ui,sans-serif;color:#fff;"
     "box-shadow:0 2px 6px rgba(0,0,0,.35);border-bottom-right-radius:6px"
 )
 _RED, _AMBER, _BLUE = "#c8102e", "#b35c00", "#2f5f8f"
@@ -67,25 +67,22 @@ def banner_html(f: ViewFrame | None, joints: Sequence[JointMeta]) -> str:
         return (
             f"<div id='jg-banner' data-state='stop' style='{_BANNER};background:{_RED}'>"
             f"PROTECTIVE STOP latched {when}{what}{who}<br>"
-            "<span style='font-weight:400;font-size:14px'>All joints hold. Motions and "
+            "<span style='font-weight:400;font-size:13px'>All joints hold. Motions and "
             "targets are refused until <b>Clear protective stop</b>; the robot then keeps "
             "this pose until a motion is started.</span></div>"
         )
     chains = r.get("chains") or {}
     if chains:
-        parts = []
-        for chain, info in chains.items():
-            flagged = info.get("flagged") or []
-            by = f", flagged {_joint_list(flagged, joints)}" if flagged else ""
-            parts.append(
-                f"{html.escape(chain.replace('_', ' '))} since t = {info['since']:.2f} s{by}"
-            )
+        names = ", ".join(html.escape(c.replace("_", " ")) for c in chains)
+        since = min(float(info.get("since", f.t)) for info in chains.values())
+        flagged = [n for info in chains.values() for n in info.get("flagged") or []]
+        by = f" · flagged: {_joint_list(flagged, joints)}" if flagged else ""
         return (
             f"<div id='jg-banner' data-state='hold' style='{_BANNER};background:{_AMBER}'>"
-            f"HOLDING after an unplanned collision: {'; '.join(parts)}<br>"
-            "<span style='font-weight:400;font-size:14px'>Released "
-            f"{html.escape(str(f.config.get('hold_time', '?')))} s after the chain's last "
-            "flag (policy hold).</span></div>"
+            f"HOLDING {names} since t = {since:.2f} s{by}<br>"
+            "<span style='font-weight:400;font-size:13px'>After an unplanned collision; "
+            f"released {html.escape(str(f.config.get('hold_time', '?')))} s after the "
+            "chain's last flag (policy hold).</span></div>"
         )
     cleared = r.get("last_cleared")
     if cleared is not None and 0 <= f.t - float(cleared) < CLEARED_NOTE_S:

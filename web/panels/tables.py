@@ -86,8 +86,11 @@ def marks_text(links: Sequence[str], codes: Sequence[int]) -> str:
     by_state: dict[str, list[str]] = {}
     for link, code in zip(links, codes):
         by_state.setdefault(STATES[int(code)], []).append(link)
+    # Names for what happened (collision, fault, planned); a count for the held chains.
     parts = [
-        f"{label}: {_links(by_state[s])}" for s, label in _MARK_ORDER if s in by_state
+        f"{label}: {_links(by_state[s]) if s == 'held' else ', '.join(by_state[s])}"
+        for s, label in _MARK_ORDER
+        if s in by_state
     ]
     n_cond = len(by_state.get("condition", ()))
     if n_cond:
