@@ -16,8 +16,14 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, NotRequired, TypedDict, TypeGuard
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from detector.config import Mode
+    from sim.config import MotionName
+    from sim.dynamics import Stance
 
 __all__ = ["CalibrationConfig", "CalibrationResult", "calibrate", "simulate_run", "write_toml"]
 
@@ -44,7 +50,7 @@ class CalibrationConfig:
     median: int = 1
     safety: float = 1.5
     floor: float = 0.1
-    mode: str = "residual"
+    mode: Mode = "residual"
     #: Fit the servo law and write the servo gate (glitches removed without delay).
     gate: bool = True
 
@@ -69,6 +75,21 @@ class CalibrationConfig:
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
 
 
+class DetectorSettings(TypedDict):
+    """The `[detector]` table `calibrate` writes (`DetectorConfig` field names); the servo
+    gate's lists (n,) only when the gate was fitted."""
+
+    mode: Mode
+    residual_gain: float
+    residual_median: int
+    residual_margin: float
+    residual_threshold: list[float]
+    residual_gate: NotRequired[list[float]]
+    residual_servo_kp: NotRequired[list[float]]
+    residual_servo_kv: NotRequired[list[float]]
+    residual_servo_limit: NotRequired[list[float]]
+
+
 @dataclass(frozen=True)
 class CalibrationResult:
     """Thresholds (n,) N·m in JOINTS order and what they came from."""
@@ -82,24 +103,21 @@ class CalibrationResult:
     config: CalibrationConfig = field(default_factory=CalibrationConfig)
     servo: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # kp, kv, gate (n,) each
 
-    def detector_settings(self) -> dict[str, object]:
+    def detector_settings(self) -> DetectorSettings:
         c = self.config
-        return {
+        settings: DetectorSettings = {
             "mode": c.mode,
             "residual_gain": c.gain,
             "residual_median": c.median,
             "residual_margin": 1.0,
             "residual_threshold": [round(float(v), 4) for v in self.threshold],
-        } | (
-            {}
-            if self.servo is None
-            else {
-                "residual_gate": [round(float(v), 4) for v in self.servo[2]],
-                "residual_servo_kp": [round(float(v), 3) for v in self.servo[0]],
-                "residual_servo_kv": [round(float(v), 4) for v in self.servo[1]],
-                "residual_servo_limit": [float(v) for v in _torque_limits()],
-            }
-        )
+        }
+        if self.servo is not None:
+            settings["residual_gate"] = [round(float(v), 4) for v in self.servo[2]]
+            settings["residual_servo_kp"] = [round(float(v), 3) for v in self.servo[0]]
+            settings["residual_servo_kv"] = [round(float(v), 4) for v in self.servo[1]]
+            settings["residual_servo_limit"] = [float(v) for v in _torque_limits()]
+        return settings
 
 
 def _torque_limits() -> np.ndarray:
@@ -120,6 +138,12 @@ def _teleop_targets(rng: np.random.Generator) -> dict[str, float]:
     return out
 
 
+def _is_sim_motion(name: str) -> TypeGuard[MotionName]:
+    from sim import MOTIONS
+
+    return name in MOTIONS
+
+
 def simulate_run(
     motion: str, seed: int, seconds: float, mounted: bool = True
 ) -> dict[str, np.ndarray]:
@@ -127,15 +151,23 @@ def simulate_run(
     beta` (T, 29) and `self_contact` (T,) bool (links touching each other, or a joint on its
     end stop: teleop targets may lie on a joint's limit); `WARMUP + seconds` of simulated
     time."""
-    from sim import SimConfig, Simulator, robot
+    from sim import MOTIONS, SimConfig, Simulator, robot
     from sim.dynamics import DynamicsModel, MomentumTerms, sole_wrenches
 
-    cfg = SimConfig(seed=seed, mounted=mounted, motion="idle" if motion == "teleop" else motion)
+    if motion == "teleop":
+        sim_motion: MotionName = "idle"
+    elif _is_sim_motion(motion):
+        sim_motion = motion
+    else:  # SimConfig's own check, made here so that the motion's type is known
+        raise ValueError(f"SimConfig.motion must be one of {MOTIONS}, got {motion!r}")
+    cfg = SimConfig(seed=seed, mounted=mounted, motion=sim_motion)
     s = Simulator(cfg)
-    stance = None if mounted else "right"  # as SimSource does
+    stance: Stance | None = None if mounted else "right"  # as SimSource does
     terms = MomentumTerms(DynamicsModel(mounted=mounted), dt=cfg.control_dt, stance=stance)
     n_cycles = round((WARMUP + seconds) / cfg.control_dt)
-    out = {k: np.empty((n_cycles, len(s.joints))) for k in ("q", "qd", "tau", "q_des")}
+    out: dict[str, np.ndarray] = {
+        k: np.empty((n_cycles, len(s.joints))) for k in ("q", "qd", "tau", "q_des")
+    }
     out["momentum"] = np.empty_like(out["q"])
     out["beta"] = np.empty_like(out["q"])
     out["self_contact"] = np.zeros(n_cycles, dtype=bool)

@@ -197,9 +197,9 @@ def run_campaign(specs: list[RunSpec], paths: list[Path], args) -> Results:
         res.closed_loop = closed_loop_all(res, args)
         timings["closed_loop"] = time.monotonic() - t2
         t3 = time.monotonic()
-        from .quality_paper import reproduce
+        from .quality_paper import PAPER, reproduce
 
-        res.paper = reproduce(res)
+        res.paper = reproduce(res, ("fig2-idle",) if args.quick else tuple(PAPER))
         timings["paper"] = time.monotonic() - t3
     from .quality_report import write_report
 

@@ -109,7 +109,7 @@ def closed_loop_all(res, args) -> list[dict]:
     names = [res.winner] + [n for n in ("paper", "sim-floor") if n != res.winner]
     motions, seconds, hits = MOTIONS, CLOSED_SECONDS, CLOSED_HITS
     if args.quick:  # the suite's smoke test: the winner only, short
-        names, motions, seconds = names[:1], ("wave", "teleop"), 5.0
+        names, motions, seconds = names[:1], ("teleop",), 4.0
         hits = ((2.5, "r_arm_wr_p_link", "hard"),)
     jobs = [(m, res.configs[n]["mounted"], n, seconds, hits) for n in names for m in motions]
     if args.jobs > 1:

@@ -97,12 +97,12 @@ def scenario(key: str, cfg, seed: int = 150) -> dict:
     }
 
 
-def reproduce(res) -> dict:
-    """Every scenario with the paper preset and the winner."""
+def reproduce(res, keys=tuple(PAPER)) -> dict:
+    """The scenarios `keys` with the paper preset and the winner."""
     out = {}
     for name in dict.fromkeys(["paper", res.winner]):
         cfg = res.configs[name]["mounted"]
-        out[name] = {key: scenario(key, cfg) for key in PAPER}
+        out[name] = {key: scenario(key, cfg) for key in keys}
     return out
 
 
@@ -115,10 +115,17 @@ def paper_lines(paper: dict) -> list[str]:
         "grippers, not simulated).",
         "",
     ]
-    for key, sc in PAPER.items():
-        lines += [f"### {sc['title']}", "", "| | joints (time after the hit, s) |", "|---|---|"]
+    keys = next(iter(paper.values())).keys() if paper else ()
+    for key, sc in ((k, PAPER[k]) for k in keys):
+        lines += [
+            f"### {sc['title']}",
+            "",
+            "| detector | joints (time after the hit, s) |",
+            "|---|---|",
+        ]
         pj = sc["paper_joints"]
-        lines.append(f"| paper | {', '.join(map(str, pj)) if pj else '–'} ({sc['paper_times']}) |")
+        cells = ", ".join(map(str, pj)) if pj else "–"
+        lines.append(f"| the paper's experiment | {cells} ({sc['paper_times']}) |")
         for name, per in paper.items():
             r = per[key]
             cells = ", ".join(f"{j} ({dt:.3f})" for j, dt in r["joints"]) or "none"

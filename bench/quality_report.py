@@ -190,6 +190,9 @@ def write_report(res: Results, args) -> Path:
         "",
         *key_table(res),
         "",
+        "An event lasts until no joint has flagged for 0.3 s, so a setting that flags almost "
+        "all the time (`paper-any`) shows about one endless false alarm per run.",
+        "",
         f"Winner: **{res.winner}** — {BY_NAME[res.winner].description}. "
         f"{win.false_alarms} false alarms in {win.clear_minutes:.0f} contact-free minutes.",
         "",

@@ -53,15 +53,20 @@ def main() -> None:
         t1 = time.perf_counter()
         c = dyn.next_cycle()
         t2 = time.perf_counter()
+        # Outside the timed spans: set_dynamics(True) gives the terms every cycle.
+        momentum, beta = c.momentum, c.beta
+        if momentum is None or beta is None:
+            raise RuntimeError("SimSource with dynamics on gave a cycle without momentum/beta")
+        t2f = time.perf_counter()
         free.step(c.q, c.qd, base_q, np.zeros(6), np.zeros((2, 6)), c.q_des)
         t3 = time.perf_counter()
-        obs.step(c.tau, c.momentum, c.beta, c.q, c.qd, c.q_des)
+        obs.step(c.tau, momentum, beta, c.q, c.qd, c.q_des)
         t4 = time.perf_counter()
         det_c.step(c.q, c.qd, c.tau, c.q_des)
         t5 = time.perf_counter()
         det_e.step(c.q, c.qd, c.tau, c.q_des, momentum=c.momentum, beta=c.beta)
         t6 = time.perf_counter()
-        for key, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)):
+        for key, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2f, t4 - t3, t5 - t4, t6 - t5)):
             times[key].append(dt)
     print(f"{args.cycles} cycles, 29 joints, load average {os.getloadavg()[0]:.1f}")
     print(f"SimSource.next_cycle               {_stats(times['src'])}")

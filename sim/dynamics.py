@@ -439,7 +439,7 @@ def offline_terms(
     model: DynamicsModel | None = None,
     dt: float = 0.008,
     servo_lag: bool = True,
-    stance: Stance | str | None = "auto",
+    stance: Stance | Literal["auto"] | None = "auto",
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(p, beta)``, (T, 29) each, over a whole run.
 

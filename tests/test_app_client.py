@@ -13,8 +13,8 @@ from app.api.deps import get_settings
 from app.replay import ArraySource
 from app.session import Session
 from app.settings import AppSettings
-from app.testing import LOOPBACK
 from app.sources import SimSource
+from app.testing import LOOPBACK
 from web.protocol import ViewFrame
 
 

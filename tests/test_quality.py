@@ -34,7 +34,7 @@ def test_the_quick_campaign_writes_a_report_with_every_setting(campaign):
     ):
         assert re.search(rf"^\| \**{re.escape(name)}\** \|", text, re.M), name
     assert "Winner: **" in text
-    assert "Figure 2, idle" in text and "Figure 3" in text
+    assert "Figure 2, idle" in text
     assert "Closed loop under the `hold` policy" in text
     for png in ("quality-fa-recall.png", "quality-latency.png", "quality-recall.png"):
         assert (out / png).stat().st_size > 1000

@@ -248,7 +248,8 @@ class SettingsPanel:
             pending = set(self._pending)
         for key, value in config.items():
             if key in self._notes:
-                self._notes[key].content = f"{LABELS.get(key, Label(key)).label}: {_short(value)}"
+                label = LABELS.get(key, Label(key.replace("_", " "))).label
+                self._notes[key].content = f"{label}: {_short(value)} *(config file or API)*"
             s = self.settings.get(key)
             if s is None or value is None or (key in pending and not force):
                 continue
