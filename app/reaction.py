@@ -152,5 +152,5 @@ class Reaction:
             on = self._membership[i] & flags
             self._chain_joints[i] = tuple(str(n) for n in self._names[on])
         self._held_chains = want
-        self._held = self._membership[want].any(axis=0)
+        self._held = np.any(self._membership[want], axis=0)
         return ReactionChange(hold=tuple(self._names[start]), resume=tuple(self._names[stop]))

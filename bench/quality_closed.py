@@ -16,15 +16,15 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from .quality_runs import MOTIONS, TELEOP_PERIOD, _PathCheck, _teleop_targets
+from .quality_runs import MOTIONS, TELEOP_PERIOD, HitPlan, RunMotion, _PathCheck, _teleop_targets
 
 CLOSED_SECONDS = 20.0
-CLOSED_HITS = ((5.0, "r_arm_wr_p_link", "hard"), (12.0, "head_p_link", "hard"))
+CLOSED_HITS: tuple[HitPlan, ...] = ((5.0, "r_arm_wr_p_link", "hard"), (12.0, "head_p_link", "hard"))
 HIT_WINDOW = 1.0  # s after contact in which events are the hit's
 
 
 def closed_loop_run(
-    motion: str,
+    motion: RunMotion,
     cfg,
     policy: str,
     seed: int = 140,

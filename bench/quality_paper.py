@@ -16,9 +16,27 @@ the joints listed in first-flag order with their time after the (first) contact.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, TypedDict
+
 import numpy as np
 
-PAPER = {
+if TYPE_CHECKING:
+    from sim.config import MotionName
+
+    from .quality_runs import HitPlan
+
+
+class Scenario(TypedDict):
+    """One of the paper's experiments: what runs, and what the paper reports."""
+
+    title: str
+    motion: MotionName
+    hits: tuple[HitPlan, ...]  # (launch time s, link, intensity)
+    paper_joints: list[int] | None  # THORMANG3 IDs in the paper's detection order
+    paper_times: str
+
+
+PAPER: dict[str, Scenario] = {
     "fig2-idle": {
         "title": "Figure 2, idle: light hit on the right wrist (joint 13)",
         "motion": "idle",

@@ -16,16 +16,22 @@ import math
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
-from sim import robot
+from sim import Intensity, robot
+from sim.config import MotionName
 
 #: Bump when the simulation or what is stored changes: old cache entries are ignored.
 CACHE_VERSION = 2
 CACHE_DIR = Path(__file__).resolve().parent.parent / ".cache" / "quality"
-MOTIONS = ("idle", "head_sweep", "wave", "squat", "twist", "teleop")
-INTENSITIES = ("light", "medium", "hard")
+#: A run's motion: one of the simulator's, or "teleop" (random operator targets on "idle").
+RunMotion = Literal[MotionName, "teleop"]
+MOTIONS: tuple[RunMotion, ...] = ("idle", "head_sweep", "wave", "squat", "twist", "teleop")
+INTENSITIES: tuple[Intensity, ...] = ("light", "medium", "hard")
+#: A scheduled hit: (launch time s, link, intensity).
+HitPlan = tuple[float, str, Intensity]
 #: Links hit in the campaign: arms (wrist, elbow, shoulder), head, chest, legs.
 HIT_LINKS = (
     "r_arm_wr_p_link",
@@ -53,11 +59,11 @@ WARMUP = 1.0  # s at the start of every run that is not scored (the detector's s
 class RunSpec:
     """One simulated run. `hits`: (launch time s, link, intensity)."""
 
-    motion: str
+    motion: RunMotion
     seed: int
     mounted: bool
     duration: float
-    hits: tuple[tuple[float, str, str], ...] = ()
+    hits: tuple[HitPlan, ...] = ()
     role: str = "report"  # "report" or "calibrate": which seeds the run belongs to
 
     @property
@@ -71,7 +77,7 @@ class RunSpec:
 
 def hit_schedule(
     seed: int, links=HIT_LINKS, intensities=INTENSITIES, spacing: float = 1.5, start: float = 2.0
-) -> tuple[tuple[float, str, str], ...]:
+) -> tuple[HitPlan, ...]:
     """Every link × intensity once, in a seeded random order, `spacing` s apart."""
     pairs = [(lk, i) for lk in links for i in intensities]
     order = np.random.default_rng(seed + 104729).permutation(len(pairs))
@@ -154,7 +160,7 @@ def simulate(spec: RunSpec) -> dict[str, np.ndarray]:
     # Launched when due (aimed at the link where it is then), not queued ahead: the
     # simulator bounds how many hits may wait.
     schedule = sorted(spec.hits)
-    jt = {}
+    jt: dict[int, np.ndarray] = {}
     rng = np.random.default_rng(spec.seed + 7919)
     next_teleop = WARMUP if spec.motion == "teleop" else math.inf
     path_free = _PathCheck(s) if spec.motion == "teleop" else None
@@ -225,7 +231,7 @@ def simulate_cached(spec: RunSpec, cache_dir: Path = CACHE_DIR) -> Path:
         pass
     arrays = simulate(spec)
     tmp = path.with_suffix(f".tmp{os.getpid()}.npz")
-    np.savez_compressed(tmp, **arrays)
+    np.savez_compressed(tmp, allow_pickle=False, **arrays)  # `load` reads no pickles
     tmp.replace(path)
     return path
 

@@ -36,7 +36,7 @@ def detect(
     tau: object,
     q_des: object,
     cfg: DetectorConfig | None = None,
-    joint_ids: Sequence[int] | None = None,
+    joint_ids: Sequence[int] | np.ndarray | None = None,
     *,
     momentum: object = None,
     beta: object = None,
@@ -70,6 +70,8 @@ def detect(
     ready = np.arange(n_cycles) >= m
     if cfg.uses_residual:
         thr = check_threshold(cfg.residual_threshold, n)
+        if thr is None:  # never: a residual mode's config requires the threshold
+            raise RuntimeError("residual mode without a residual_threshold")
         mom = check_terms("momentum", momentum, shape, cfg.mode)
         bet = check_terms("beta", beta, shape, cfg.mode)
         servo = servo_settings(cfg, n)
@@ -98,9 +100,11 @@ def detect(
         if cfg.update == "sliding" and np.isfinite(span).all():
             # Consecutive windows share their samples' centred Hampel statistics.
             med, mad = sliding_local_stats(span[2], m, cfg.hampel_window)
-            st = finish(*win, med.reshape(len(js) * n, m), mad.reshape(len(js) * n, m), cfg)
+            med, mad = med.reshape(len(js) * n, m), mad.reshape(len(js) * n, m)
+            st = finish(win[0], win[1], win[2], win[3], med, mad, cfg)
         else:
-            st = window_stats(*win, cfg, np.isfinite(win).all(axis=0))
+            finite = np.isfinite(win).all(axis=0)
+            st = window_stats(win[0], win[1], win[2], win[3], cfg, finite)
         # Cycles served by these windows.
         sel = np.flatnonzero((source >= js[0]) & (source <= js[-1]))
         pos = np.searchsorted(js, source[sel])

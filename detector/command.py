@@ -58,7 +58,7 @@ def grace_step(pd: np.ndarray, cfg: DetectorConfig) -> tuple[np.ndarray, np.ndar
     g = grace_cycles(cfg)
     j = jerk(pd[:, :g], pd[:, 1 : g + 1], pd[:, 2 : g + 2], pd[:, 3 : g + 3], cfg.dt)
     with np.errstate(invalid="ignore"):
-        own = (j > cfg.grace_jerk).any(axis=1)
+        own = np.any(j > cfg.grace_jerk, axis=1)
     return own, _boost(own, cfg)
 
 

@@ -45,7 +45,7 @@ def _triple(name: str, value: Any) -> tuple[float, float, float]:
         raise ValueError(f"{name} must have 3 entries (one per condition), got {len(items)}")
     if any(v < 0 for v in items):
         raise ValueError(f"{name} entries must be >= 0, got {items}")
-    return items  # type: ignore[return-value]
+    return items
 
 
 @dataclass(frozen=True)
@@ -201,15 +201,15 @@ class DetectorConfig:
             if value is not None:
                 positive = name in ("residual_gate", "residual_servo_limit")
                 set_(self, name, _vector(name, value, positive=positive))
-        servo = (self.residual_servo_kp, self.residual_servo_kv)
+        kp, kv = self.residual_servo_kp, self.residual_servo_kv
         if self.residual_gate is not None:
-            if None in servo:
+            if kp is None or kv is None:
                 raise ValueError(
                     "residual_gate needs residual_servo_kp and residual_servo_kv (the servo "
                     "law it compares the torque with; `jointguard calibrate` fits them)"
                 )
             lim = self.residual_servo_limit
-            sizes = (len(self.residual_gate), len(servo[0]), len(servo[1]))
+            sizes = (len(self.residual_gate), len(kp), len(kv))
             if len(set(sizes)) > 1 or (lim is not None and len(lim) != sizes[0]):
                 raise ValueError(
                     "residual_gate, residual_servo_kp, residual_servo_kv (and "

@@ -24,7 +24,7 @@ from .window import WindowStats, finish, window_stats
 __all__ = ["Detector", "as_joint_ids", "check_sample"]
 
 
-def as_joint_ids(joint_ids: Sequence[int] | None, n_joints: int) -> np.ndarray:
+def as_joint_ids(joint_ids: Sequence[int] | np.ndarray | None, n_joints: int) -> np.ndarray:
     """Validated `(n,)` int array of joint IDs (default 0..n-1)."""
     if joint_ids is None:
         return np.arange(n_joints)
@@ -61,7 +61,7 @@ class Detector:
         self,
         cfg: DetectorConfig | None = None,
         n_joints: int = 29,
-        joint_ids: Sequence[int] | None = None,
+        joint_ids: Sequence[int] | np.ndarray | None = None,
     ) -> None:
         if isinstance(n_joints, bool) or not isinstance(n_joints, int | np.integer):
             raise ValueError(f"n_joints must be an integer, got {n_joints!r}")
@@ -82,7 +82,7 @@ class Detector:
         self._hist = np.full((4, self._n, 2 * self._cap), np.nan)
         self._w = -1  # column of the newest sample
         self._count = 0  # samples held since start (or since the window changed)
-        self._stats = None
+        self._stats: WindowStats | None = None
         self._stale = True
         self._sliding = SlidingHampel(self._n, window, self._cfg.hampel_window, self._cap)
 
@@ -163,14 +163,15 @@ class Detector:
 
     def _sliding_stats(self, k: int) -> WindowStats:
         win = self._latest(self._cfg.window)
+        pos, vel, tau, des = win
         valid = np.isfinite(win).all(axis=0)
         if not valid.all():
             self._sliding.invalidate()
-            return window_stats(*win, self._cfg, valid)
+            return window_stats(pos, vel, tau, des, self._cfg, valid)
         if self._sliding.usable(k):
             med, mad = self._sliding.compute(win[2], self._w, k)
-            return finish(*win, med, mad, self._cfg)
-        stats = window_stats(*win, self._cfg)
+            return finish(pos, vel, tau, des, med, mad, self._cfg)
+        stats = window_stats(pos, vel, tau, des, self._cfg)
         self._sliding.prime(stats.hampel_median, stats.hampel_mad, self._w, k)
         return stats
 
@@ -206,6 +207,8 @@ class Detector:
             bet = check_terms("beta", beta, shape, cfg.mode)
             r, valid = self._obs.step(cur[2], mom, bet, cur[0], cur[1], cur[3])
             rfault = ~(np.isfinite(mom) & np.isfinite(bet))
+            if self._thr is None:  # never: a residual mode's config requires the threshold
+                raise RuntimeError("residual observer without a residual_threshold")
             res = (r, residual_flags(r, valid, self._thr, cfg.residual_margin), rfault)
         if k < m:
             arrays = empty_arrays(shape)
@@ -220,7 +223,8 @@ class Detector:
             self._stats = self._sliding_stats(k)
         elif phase == 0 or self._stale or self._stats is None:
             win = self._latest(m, phase)
-            self._stats = window_stats(*win, cfg, np.isfinite(win).all(axis=0))
+            finite = np.isfinite(win).all(axis=0)
+            self._stats = window_stats(win[0], win[1], win[2], win[3], cfg, finite)
         self._stale = False
         st = self._stats
         prev = self._latest(1)[:, :, 0]

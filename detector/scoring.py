@@ -174,9 +174,11 @@ def score_run(
         duration = float(t[-1] - t[0] + (t[1] - t[0] if t.size > 1 else 0.0)) if t.size else 0.0
     results = tuple(_score_hit(t, flags, ids, h, cfg) for h in hits)
 
-    onsets = t[event_onsets(t, flags.any(axis=1), cfg.quiet)]
+    onsets = t[event_onsets(t, np.any(flags, axis=1), cfg.quiet)]
     covered = np.zeros(onsets.shape, dtype=bool)
-    spans = [(h.t_contact - cfg.lead, h.t_contact + cfg.after) for h in hits]
+    spans = [
+        (h.t_contact - cfg.lead, h.t_contact + cfg.after) for h in hits if h.t_contact is not None
+    ]
     spans += [(float(lo), float(hi)) for lo, hi in exclude]
     for lo, hi in spans:
         covered |= (onsets >= lo) & (onsets <= hi)

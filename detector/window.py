@@ -71,7 +71,7 @@ def window_stats(
     no part (the row is computed from its valid samples, in order).
     """
     all_valid = valid is None or bool(valid.all())
-    if not all_valid:
+    if valid is not None and not all_valid:
         ready_rows = valid.sum(axis=1) >= MIN_FINITE
         pos, vel, tau, des = _compact(valid, pos, vel, tau, des)
         # A row with too few samples is not evaluated; zeros keep the reductions

@@ -38,7 +38,10 @@ def default_camera(model: mujoco.MjModel, qpos: np.ndarray | None = None) -> Cam
     right = np.cross(-view, np.array([0.0, 0.0, 1.0]))
     target = centre + right * 0.35 * dist * np.tan(FOV / 2)
     eye = target + dist * view
-    return CameraPose(tuple(float(x) for x in eye), tuple(float(x) for x in target))
+    return CameraPose(
+        (float(eye[0]), float(eye[1]), float(eye[2])),
+        (float(target[0]), float(target[1]), float(target[2])),
+    )
 
 
 def project(cam: CameraPose, points: np.ndarray, width: float, height: float) -> np.ndarray:

@@ -8,8 +8,9 @@ primitives beneath it. Poses come from `qpos` through this module's own
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any, TypeAlias, TypedDict
 
 import mujoco
 import numpy as np
@@ -20,6 +21,19 @@ from .colors import IMPACT_COLOR, MALLET_COLOR, PALETTE, STATES, color_of
 
 MALLET = "mallet"  # free mallet bodies are named mallet, mallet_1, ...
 _G = mujoco.mjtGeom
+# What `_geom_handle` draws a geom as (each has `color` and `on_click`).
+GeomHandle: TypeAlias = (
+    viser.MeshHandle | viser.BoxHandle | viser.IcosphereHandle | viser.CylinderHandle
+)
+
+
+class _Pose(TypedDict):
+    """Keyword arguments placing a geom in its body frame (m, wxyz quaternion)."""
+
+    position: tuple[float, float, float]
+    wxyz: tuple[float, float, float, float]
+    cast_shadow: bool
+    receive_shadow: bool
 
 
 @dataclass(frozen=True)
@@ -45,15 +59,18 @@ def rounded_box(half: np.ndarray, roundness: float = ROUNDNESS) -> trimesh.Trime
     return trimesh.Trimesh(v, _SPHERE.faces, process=False)
 
 
-def _geom_handle(scene: viser.SceneApi, name: str, m: mujoco.MjModel, g: int, robot: bool):
+def _geom_handle(
+    scene: viser.SceneApi, name: str, m: mujoco.MjModel, g: int, robot: bool
+) -> GeomHandle | None:
     """A viser primitive for geom `g`, posed in its body frame (None if not drawable).
     Robot boxes are drawn rounded along their real dimensions (the collision model
     stays the box)."""
     kind, size = int(m.geom_type[g]), m.geom_size[g]
     # No shadows: they multiply render passes, and software WebGL crawls with them.
-    pose = {
-        "position": tuple(m.geom_pos[g]),
-        "wxyz": tuple(m.geom_quat[g]),
+    p, q = m.geom_pos[g], m.geom_quat[g]
+    pose: _Pose = {
+        "position": (float(p[0]), float(p[1]), float(p[2])),
+        "wxyz": (float(q[0]), float(q[1]), float(q[2]), float(q[3])),
         "cast_shadow": False,
         "receive_shadow": False,
     }
@@ -70,7 +87,8 @@ def _geom_handle(scene: viser.SceneApi, name: str, m: mujoco.MjModel, g: int, ro
             **pose,
         )
     if kind == _G.mjGEOM_BOX:
-        return scene.add_box(name, color=color, dimensions=tuple(2 * size), **pose)
+        dims = (float(2 * size[0]), float(2 * size[1]), float(2 * size[2]))
+        return scene.add_box(name, color=color, dimensions=dims, **pose)
     if kind == _G.mjGEOM_SPHERE:
         return scene.add_icosphere(name, radius=float(size[0]), color=color, **pose)
     if kind == _G.mjGEOM_CYLINDER:
@@ -138,7 +156,7 @@ class RobotScene:
             if 0 <= grp < 6:
                 self._ray_groups[grp] = 1
         self._frames: list[viser.FrameHandle | None] = [None] * model.nbody
-        self._geoms: list[list] = [[] for _ in range(model.nbody)]
+        self._geoms: list[list[GeomHandle]] = [[] for _ in range(model.nbody)]
         self._codes = np.full(model.nbody, -1)
         self._sent_pos = np.full((model.nbody, 3), np.inf)
         self._sent_quat = np.full((model.nbody, 4), np.inf)
@@ -158,7 +176,11 @@ class RobotScene:
             if b in self._mallets:
                 h.color = MALLET_COLOR
             else:
-                h.on_click(lambda ev, _b=names[b]: on_click(ev, _b))
+
+                def clicked(ev: viser.SceneNodePointerEvent[Any], _b: str = names[b]) -> None:
+                    on_click(ev, _b)
+
+                h.on_click(clicked)
             self._geoms[b].append(h)
 
         self._add_visors(server, model)
@@ -166,7 +188,9 @@ class RobotScene:
         self._park = {b: _park_of(names[b]) for b in self._mallets}
         self._mallet_shown = {b: True for b in self._mallets}
         self._server = server
-        self._impacts: dict[int, tuple[float, list]] = {}  # hit_id → (wall time, handles)
+        # hit_id (None if a hit has none) → (wall time, handles)
+        self._impacts: dict[int | None, tuple[float, list[viser.SceneNodeHandle]]] = {}
+        self._labels: list[viser.LabelHandle] | None = None  # made on first show_labels(True)
 
     def _add_visors(self, server: viser.ViserServer, m: mujoco.MjModel) -> None:
         """A dark visor on the front (+x) of each head geom: the face, seen from afar."""
@@ -190,11 +214,11 @@ class RobotScene:
                 receive_shadow=False,
             )
 
-    def show_impacts(self, hits: Sequence[dict], now: float, hold: float) -> None:
+    def show_impacts(self, hits: Sequence[Mapping[str, Any]], now: float, hold: float) -> None:
         """An orange sphere at each new hit's contact point, sized by its peak force, and
         the mallet's approach path, kept `hold` s of wall time `now` after contact ended."""
         for h in list(hits)[-10:]:
-            hid = h.get("hit_id")
+            hid: int | None = h.get("hit_id")
             if hid in self._impacts or h.get("t_end") is None or not h.get("point"):
                 continue
             p = np.asarray(h["point"], float)
@@ -217,7 +241,8 @@ class RobotScene:
                 colors=np.array(MALLET_COLOR, np.uint8),
                 thickness=0.008,
             )
-            self._impacts[hid] = (now, [ball, path])
+            drawn: list[viser.SceneNodeHandle] = [ball, path]
+            self._impacts[hid] = (now, drawn)
         for hid, (t0, handles) in list(self._impacts.items()):
             if now - t0 > hold and handles:
                 for x in handles:
@@ -231,7 +256,7 @@ class RobotScene:
     def show_labels(self, on: bool, names: dict[str, str]) -> None:
         """Show (or hide) a label on each link: `names` maps link → text, e.g.
         "r_arm_sh_p2 · ID 5" (viser scenes have no hover, so names are shown on demand)."""
-        labels = getattr(self, "_labels", None)
+        labels = self._labels
         if labels is None:
             if not on:
                 return
@@ -241,7 +266,7 @@ class RobotScene:
                 if body not in names:
                     continue
                 geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == b]
-                at = (
+                at: np.ndarray = (
                     m.geom_pos[max(geoms, key=lambda g: float(np.prod(m.geom_size[g])))]
                     if geoms
                     else np.zeros(3)
@@ -250,7 +275,7 @@ class RobotScene:
                     self._server.scene.add_label(
                         f"/robot/{body}/label",
                         names[body],
-                        position=tuple(float(x) for x in at),
+                        position=(float(at[0]), float(at[1]), float(at[2])),
                         font_screen_scale=0.7,
                         anchor="center-left",
                     )
@@ -288,8 +313,10 @@ class RobotScene:
             np.abs(xquat - self._sent_quat).max(axis=1) > 1e-5
         )
         moved[0] = False
-        for b in np.flatnonzero(moved):
+        for b in np.flatnonzero(moved).tolist():
             f = self._frames[b]
+            if f is None:  # only the world body (0, never moved) has no frame
+                continue
             f.position = xpos[b]
             f.wxyz = xquat[b]
             if b in self._park:

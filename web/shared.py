@@ -114,7 +114,7 @@ class SharedPanels:
     def _select_id(self, joint_id: object) -> None:
         for label, j in zip(self._labels, self._joints):
             if j.id == joint_id:
-                self._select.value = label
+                self._select.value = label  # type: ignore[misc]  # viser 1.1.1 typing: value setter
                 return
 
     def jump_to_event(self, event_id: int) -> None:
@@ -127,11 +127,12 @@ class SharedPanels:
             return
         t0 = float(ev.get("t_start") or 0.0)
         if ev.get("joints"):
-            self._pin.value = True  # the viewer asked for this joint: keep it
+            # The viewer asked for this joint: keep it.
+            self._pin.value = True  # type: ignore[misc]  # viser 1.1.1 typing: value setter
             self._select_id(ev["joints"][0].get("id"))
         self._span = (t0 + EVENT_SPAN[0], t0 + EVENT_SPAN[1])
         self._span_tag = f" · event #{event_id}"
-        self._freeze.value = True
+        self._freeze.value = True  # type: ignore[misc]  # viser 1.1.1 typing: value setter
         self._plot_note.content = (
             f"**Frozen on event #{event_id}** (t = {t0:.2f} s); *Back to live* to scroll again."
         )
@@ -139,7 +140,7 @@ class SharedPanels:
 
     def _go_live(self) -> None:
         self._span, self._span_tag = None, ""
-        self._freeze.value = False
+        self._freeze.value = False  # type: ignore[misc]  # viser 1.1.1 typing: value setter
         self._plot_note.content = ""
 
     def show_marks(self, links: Sequence[str], codes) -> None:
@@ -155,8 +156,8 @@ class SharedPanels:
         if self._span is not None:
             t0, t1 = self._span
         else:
-            t1 = self.buffer.t_last
-            if t1 is None:
+            last = self.buffer.t_last
+            if last is None:
                 return
-            t0 = t1 - float(self._history.value)
+            t0, t1 = last - float(self._history.value), last
         self._plots.update(self.buffer, self.selected_joint(), t0, t1, self._span_tag)

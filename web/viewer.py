@@ -131,7 +131,7 @@ class Viewer:
         with self._clients_lock:
             clients = list(self._clients.values())
         for c in clients:
-            c.controls.sticky.value = bool(on)
+            c.controls.sticky.value = bool(on)  # type: ignore[misc]  # viser 1.1.1 typing: value setter
 
     def clear_marks(self) -> None:
         """Forget every collision mark."""

@@ -86,7 +86,11 @@ class ControlPanel:
                 visible=False,
                 hint="the robot keeps its pose until you start a motion",
             )
-        self.clear.on_click(lambda ev: self._guard("Clear stop", self._b.clear_stop))
+
+        def clear_stop(_: viser.GuiEvent) -> None:
+            self._guard("Clear stop", self._b.clear_stop)
+
+        self.clear.on_click(clear_stop)
         add(self.clear)
 
         if open_log is not None:
@@ -101,25 +105,29 @@ class ControlPanel:
             hint="the latest collision's links stay red until 'Clear marks' or the next "
             "collision (for every viewer)",
         )
-        self.sticky.on_update(
-            lambda ev: (
-                from_user(ev)
-                and self._guard("Keep marks", lambda: marks.set_sticky(ev.target.value), quiet=True)
-            )
-        )
+
+        def keep_marks(ev: viser.GuiEvent[viser.GuiCheckboxHandle]) -> None:
+            if from_user(ev):
+                self._guard("Keep marks", lambda: marks.set_sticky(ev.target.value), quiet=True)
+
+        self.sticky.on_update(keep_marks)
         self.clear_marks = gui.add_button("Clear marks")
-        self.clear_marks.on_click(lambda ev: self._guard("Clear marks", marks.clear, quiet=True))
+
+        def clear_marks(_: viser.GuiEvent) -> None:
+            self._guard("Clear marks", marks.clear, quiet=True)
+
+        self.clear_marks.on_click(clear_marks)
         self.labels = gui.add_checkbox(
             "label links (name · joint ID)",
             False,
             hint="names on the robot, for every viewer (the 3D view has no hover)",
         )
-        self.labels.on_update(
-            lambda ev: (
-                from_user(ev)
-                and getattr(marks, "set_labels", lambda _on: None)(bool(ev.target.value))
-            )
-        )
+
+        def label_links(ev: viser.GuiEvent[viser.GuiCheckboxHandle]) -> None:
+            if from_user(ev):
+                getattr(marks, "set_labels", lambda _on: None)(bool(ev.target.value))
+
+        self.labels.on_update(label_links)
         self.handles += [self.sticky, self.clear_marks]
 
         self.policy = gui.add_dropdown(
@@ -134,11 +142,13 @@ class ControlPanel:
         first = current_motion if current_motion in motions else motions[0]
         self.motion = gui.add_dropdown("motion", tuple(motions), initial_value=first)
         self.run_motion = gui.add_button("Run this motion", hint="refused while a stop is latched")
-        self.run_motion.on_click(
-            lambda ev: self._guard(
+
+        def run_motion(_: viser.GuiEvent) -> None:
+            self._guard(
                 f"Motion {self.motion.value}", lambda: self._b.set_motion(str(self.motion.value))
             )
-        )
+
+        self.run_motion.on_click(run_motion)
         self.handles += [self.motion, self.run_motion]
 
         with gui.add_folder("Planned contact", expand_by_default=False):
@@ -155,14 +165,18 @@ class ControlPanel:
 
         limits = joint_limits(backend.model, joints)
         q0 = np.zeros(len(joints)) if q_des is None else np.asarray(q_des, float)
-        self.sliders = []
+        self.sliders: list[viser.GuiSliderHandle[float]] = []
         with gui.add_folder("Joint targets (teleoperation)", expand_by_default=False):
             for i, j in enumerate(joints):
                 lo, hi = (float(x) for x in limits[i])
                 s = gui.add_slider(
                     f"{j.id} {j.name} (rad)", lo, hi, 0.01, float(np.clip(q0[i], lo, hi))
                 )
-                s.on_update(lambda ev, _n=j.name: self._target(ev, _n))
+
+                def target(ev: viser.GuiEvent, _n: str = j.name) -> None:
+                    self._target(ev, _n)
+
+                s.on_update(target)
                 self.sliders.append(s)
         self.handles += self.sliders
 
@@ -193,7 +207,7 @@ class ControlPanel:
     def sync(self, config: Mapping[str, Any]) -> None:
         if config.get("policy") in self._policies:
             self._policy_now = str(config["policy"])
-            self.policy.value = self._policy_now
+            self.policy.value = self._policy_now  # type: ignore[misc]  # viser 1.1.1 typing: value setter
 
     def set_disabled(self, disabled: bool) -> None:
         for h in self.handles:

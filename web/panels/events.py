@@ -144,9 +144,9 @@ class EventLogWindow:
 
     def __init__(self, client: viser.ClientHandle, joints: Sequence[JointMeta], jump) -> None:
         self._client, self._joints, self._jump = client, list(joints), jump
-        self._panel = None
-        self._html = None
-        self._filter = None
+        self._panel: viser.PanelHandle | None = None
+        self._html: viser.GuiHtmlHandle | None = None
+        self._filter: viser.GuiDropdownHandle[str] | None = None
         self._last = ""
         self._seen: tuple = ()
 

@@ -163,17 +163,17 @@ class SettingsPanel:
             )
         elif kind in ("int", "float"):
             step = lab.step or (1 if kind == "int" else 0.1)
-            h = gui.add_number(text, 0, step=step, hint=hint)
-            h.on_update(lambda ev: self._changed(ev, key))
+            num = gui.add_number(text, 0, step=step, hint=hint)
+            num.on_update(lambda ev: self._changed(ev, key))
             conv = (lambda v: int(v) if float(v).is_integer() else v) if kind == "int" else float
             self.settings[key] = _Setting(
-                key, [h], lambda v: setattr(h, "value", v), lambda: conv(h.value)
+                key, [num], lambda v: setattr(num, "value", v), lambda: conv(num.value)
             )
         elif kind == "bool":
-            h = gui.add_checkbox(text, False, hint=hint)
-            h.on_update(lambda ev: self._changed(ev, key))
+            box = gui.add_checkbox(text, False, hint=hint)
+            box.on_update(lambda ev: self._changed(ev, key))
             self.settings[key] = _Setting(
-                key, [h], lambda v: setattr(h, "value", bool(v)), lambda: bool(h.value)
+                key, [box], lambda v: setattr(box, "value", bool(v)), lambda: bool(box.value)
             )
         elif kind == "vector3":
             self._add_vector(key, lab, hint)
@@ -203,7 +203,7 @@ class SettingsPanel:
 
         def show(v: Sequence[float]) -> None:
             for k, h in enumerate(hs):
-                h.value = round(float(v[k]) / factor(k), 4)
+                h.value = round(float(v[k]) / factor(k), 4)  # type: ignore[misc]  # viser 1.1.1 typing: value setter
             if note is not None:
                 rad = [float(v[k]) for k in range(2)]
                 note.content = (
