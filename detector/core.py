@@ -6,6 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .arrays import check_sample
 from .command import grace_cycles, grace_step
 from .config import DetectorConfig
 from .identify import identify
@@ -34,18 +35,6 @@ def as_joint_ids(joint_ids: Sequence[int] | np.ndarray | None, n_joints: int) ->
     if len(set(ids.tolist())) != n_joints:
         raise ValueError("joint_ids must be unique")
     return ids
-
-
-def check_sample(name: str, x: object, shape: tuple[int, ...]) -> np.ndarray:
-    """`x` as a float64 array of `shape`, or a ValueError naming the problem."""
-    arr = np.asarray(x)
-    if arr.dtype == bool or not (
-        np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)
-    ):
-        raise ValueError(f"{name} must be a real numeric array, got dtype {arr.dtype}")
-    if arr.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
-    return arr.astype(np.float64, copy=False)
 
 
 class Detector:

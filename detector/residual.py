@@ -44,6 +44,8 @@ import math
 
 import numpy as np
 
+from .arrays import check_sample
+
 __all__ = ["MAX_GATED", "ResidualObserver", "gate_torque", "median_window", "residual_series"]
 
 #: Readings replaced in a row at most by the servo gate (glitches are single samples; two in a
@@ -253,14 +255,7 @@ def check_terms(name: str, x: object, shape: tuple[int, ...], mode: str) -> np.n
             f"{name} is required with mode={mode!r} (the momentum residual): pass momentum= "
             "and beta= from the robot's dynamic model (sim.dynamics)"
         )
-    arr = np.asarray(x)
-    if arr.dtype == bool or not (
-        np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)
-    ):
-        raise ValueError(f"{name} must be a real numeric array, got dtype {arr.dtype}")
-    if arr.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
-    return arr.astype(np.float64, copy=False)
+    return check_sample(name, x, shape)
 
 
 def check_threshold(threshold: tuple[float, ...] | None, n: int) -> np.ndarray | None:

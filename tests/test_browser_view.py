@@ -273,6 +273,8 @@ def test_a_refused_setting_is_shown_and_changes_nothing(page, api):
     field.fill("8")  # must be odd
     field.press("Tab")
     wait_for(lambda: page.get_by_text("refused").first.is_visible(), timeout=20, what="the refusal")
-    assert "hampel_window" in page.get_by_role("alert").last.inner_text()
+    # An earlier test's toast may still be on screen: look at the refusal's own alert.
+    refusal = page.get_by_role("alert").filter(has_text="refused").last
+    assert "hampel_window" in refusal.inner_text()
     wait_for(lambda: field.input_value() == str(before["hampel_window"]), timeout=20)
     assert api.get("/api/config").json() == before
