@@ -16,7 +16,15 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from .quality_runs import MOTIONS, TELEOP_PERIOD, HitPlan, RunMotion, _PathCheck, _teleop_targets
+from .quality_runs import (
+    MOTIONS,
+    TELEOP_PERIOD,
+    HitPlan,
+    RunMotion,
+    _PathCheck,
+    _teleop_targets,
+    step_with_hits,
+)
 
 CLOSED_SECONDS = 20.0
 CLOSED_HITS: tuple[HitPlan, ...] = ((5.0, "r_arm_wr_p_link", "hard"), (12.0, "head_p_link", "hard"))
@@ -57,15 +65,7 @@ def closed_loop_run(
         if s.t >= next_teleop - 1e-9:
             s.set_targets(_teleop_targets(rng, path_free))
             next_teleop += TELEOP_PERIOD
-        while schedule and s.t >= schedule[0][0] - 1e-9:
-            _, link, intensity = schedule.pop(0)
-            s.hit(link, intensity=intensity)
-        x = s.step()
-        kw = {}
-        if terms is not None:
-            p, b = terms.step(x.q, x.qd)
-            kw = {"momentum": p, "beta": b}
-        out = det.step(x.q, x.qd, x.tau, x.q_des, **kw)
+        x, out = step_with_hits(s, det, terms, schedule)
         tracker.update(x.t, out.collision, out.conditions)
         change = reaction.update(x.t, out.collision)
         if change.resume:

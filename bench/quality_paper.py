@@ -71,6 +71,8 @@ def scenario(key: str, cfg, seed: int = 150) -> dict:
     from detector import Detector
     from sim import SimConfig, Simulator
 
+    from .quality_runs import step_with_hits
+
     sc = PAPER[key]
     s = Simulator(SimConfig(seed=seed, motion=sc["motion"]))
     ids = np.array([j.id for j in s.joints])
@@ -86,15 +88,7 @@ def scenario(key: str, cfg, seed: int = 150) -> dict:
     first: dict[int, float] = {}
     times, flags = [], []
     while s.t < end:
-        while schedule and s.t >= schedule[0][0] - 1e-9:
-            _, link, intensity = schedule.pop(0)
-            s.hit(link, intensity=intensity)
-        x = s.step()
-        kw = {}
-        if terms is not None:
-            p, b = terms.step(x.q, x.qd)
-            kw = {"momentum": p, "beta": b}
-        out = det.step(x.q, x.qd, x.tau, x.q_des, **kw)
+        x, out = step_with_hits(s, det, terms, schedule)
         times.append(x.t)
         flags.append(out.collision.copy())
     contacts = [h.t_contact for h in s.hits if h.t_contact is not None]

@@ -16,7 +16,7 @@ import math
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -239,3 +239,18 @@ def simulate_cached(spec: RunSpec, cache_dir: Path = CACHE_DIR) -> Path:
 def load(path: Path) -> dict[str, np.ndarray]:
     with np.load(path, allow_pickle=False) as z:
         return {k: z[k] for k in z.files}
+
+
+def step_with_hits(s: Any, det: Any, terms: Any, schedule: list[Any]) -> tuple[Any, Any]:
+    """Launch the hits of `schedule` ((t, link, intensity), sorted; popped) that are due, run
+    one simulator cycle and the streaming detector on it (with the residual's `terms`, a
+    `sim.dynamics.MomentumTerms`, or None). Returns the sample and the detector output."""
+    while schedule and s.t >= schedule[0][0] - 1e-9:
+        _, link, intensity = schedule.pop(0)
+        s.hit(link, intensity=intensity)
+    x = s.step()
+    kw = {}
+    if terms is not None:
+        p, b = terms.step(x.q, x.qd)
+        kw = {"momentum": p, "beta": b}
+    return x, det.step(x.q, x.qd, x.tau, x.q_des, **kw)

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import os
 import re
-import socket
 import tempfile
 from urllib.parse import urlparse
 
@@ -69,24 +68,13 @@ Y_TICKS = """
 """
 
 
-def _free_port() -> int:
-    for port in range(18200, 18300):
-        with socket.socket() as s:
-            try:
-                s.bind(("127.0.0.1", port))
-            except OSError:
-                continue
-            return port
-    raise RuntimeError("no free port in 18200-18299")
-
-
 @pytest.fixture(scope="module")
 def server():
     if not os.path.exists(CHROMIUM):
         if os.environ.get("CI"):
             pytest.fail(f"{CHROMIUM} missing: `make test` installs Debian's chromium")
         pytest.skip("Debian chromium not installed (make chromium)")
-    with ServerProcess("--fast", "--viser-port", str(_free_port())) as srv:
+    with ServerProcess("--fast", "--viser-port", "0") as srv:
         assert srv.view_url
         yield srv
 

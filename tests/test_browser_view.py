@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import io
 import os
-import socket
 import tempfile
 import time
 
@@ -39,24 +38,13 @@ TARGET = "r_arm_sh_p2_link"  # right upper arm: large and unoccluded in the star
 QUIET = {"floor": list(detector_calibration()["floor"]), "policy": "monitor"}
 
 
-def _free_port() -> int:
-    for port in range(18100, 18200):
-        with socket.socket() as s:
-            try:
-                s.bind(("127.0.0.1", port))
-            except OSError:
-                continue
-            return port
-    raise RuntimeError("no free port in 18100-18199")
-
-
 @pytest.fixture(scope="module")
 def server():
     if not os.path.exists(CHROMIUM):
         if os.environ.get("CI"):  # CI installs it: a missing browser is a failure there
             pytest.fail(f"{CHROMIUM} missing: `make test` installs Debian's chromium")
         pytest.skip("Debian chromium not installed (make chromium)")
-    args = ("--fast", "--viser-port", str(_free_port()), "--token", TOKEN)
+    args = ("--fast", "--viser-port", "0", "--token", TOKEN)
     with ServerProcess(*args) as srv:
         assert srv.view_url, "serve did not print the 3D view URL"
         yield srv
