@@ -156,6 +156,8 @@ def warm() -> float | None:
             impl.run(
                 hist, -1, 0, True, x, prm, iprm, sliding, stf, sti, cmed, cmad, 0, np.full(n, -1),
                 np.zeros((n, cfg.hampel_window)), np.full(n, -1),
+                np.zeros((n, 2 * cfg.window, 1)), np.zeros((n, 2 * cfg.window, 1)),
+                np.full(n, 1 << 62),
                 *outputs((t_len, n)),
             )  # fmt: skip
         _warm_s = time.perf_counter() - t0

@@ -15,7 +15,9 @@ State (the streaming detector's, so a batch run continues a stream exactly; also
   cmed, cmad (n, 2·cap) centred local statistics by ring column, `fresh` the first sample
   they are valid from, lastbad (n,) the newest sample with a non-finite signal, csort
   (n, ≥ hampel_window) each joint's sorted torque neighbourhood of the newest centred
-  sample and csend (n,) the sample it ends at (-1: none)):
+  sample and csend (n,) the sample it ends at (-1: none), emed, emad (n, cap, h) the
+  sliding windows' right-end statistics by first column and length, estart (n,) the first
+  cycle of the joint's run of cached sliding windows (`_cached_stats`)):
   hist  (4, n, 2·cap) ring of past samples Pc, Vc, Tc, Pd, stored twice over (column c and
         c + cap) so any run of samples is one slice; `w` is the newest sample's column.
   stf   (n, 8) held window results: T1, T2, T3, ranges ×3, median(T̂), newest T̂.
@@ -36,6 +38,7 @@ from numba import njit as _numba_njit
 
 MAD_SCALE = 1.4826022185056018
 MIN_FINITE = 3
+NO_RUN = 1 << 62  # `estart` of a joint whose last sliding cycle did not take the cached path
 
 _opts: dict[str, Any] = {"nogil": True, "error_model": "numpy"}
 
@@ -128,23 +131,39 @@ def _local_stats(src, j, a, c, h, work):
 
 
 @njit(**_opts)
-def _cached_stats(hist, j, a, m, h, cmed, cmad, work):
+def _cached_stats(hist, j, a, m, h, cmed, cmad, work, emed, emad, reuse, store):
     """`_local_stats` of a full finite window `hist[:, j, a : a+m]` whose interior positions
     `h .. m-1-h` have their centred statistics in `cmed`, `cmad` (same columns): only the
-    truncated ends are computed, each end's windows growing by one sample from the last."""
+    truncated ends are computed, each end's windows growing by one sample from the last.
+
+    Sliding windows meet each truncated window twice: `[s, s+L-1]` (h < L <= 2h) is a
+    right-end window of the cycle whose newest sample is `s+L-1` and, `m - L` cycles later,
+    a left-end window of the window starting at `s`. `store`: keep the right ends' results
+    in `emed`, `emad` (n, cap, h) by the window's first column and length; `reuse`: read
+    the left ends from there (every cycle since they were stored took this path)."""
+    cap = emed.shape[1]
     for i in range(h, m - h):
         work[MED, i], work[MAD, i] = cmed[j, a + i], cmad[j, a + i]
-    for i in range(h):
-        _insert(work, SORT, i, hist[2, j, a + i])
-    for i in range(h):  # left end: windows 0 .. i+h
-        _insert(work, SORT, i + h, hist[2, j, a + i + h])
-        work[MED, i], work[MAD, i] = _med_mad(work, SORT, i + h + 1)
+    if reuse:
+        col = a % cap
+        for i in range(h):
+            work[MED, i], work[MAD, i] = emed[j, col, i], emad[j, col, i]
+    else:
+        for i in range(h):
+            _insert(work, SORT, i, hist[2, j, a + i])
+        for i in range(h):  # left end: windows 0 .. i+h
+            _insert(work, SORT, i + h, hist[2, j, a + i + h])
+            work[MED, i], work[MAD, i] = _med_mad(work, SORT, i + h + 1)
     for i in range(h):
         _insert(work, SORT, i, hist[2, j, a + m - 1 - i])
     for i in range(m - 1, m - 1 - h, -1):  # right end: windows i-h .. m-1
         count = m - 1 - i + h
         _insert(work, SORT, count, hist[2, j, a + i - h])
-        work[MED, i], work[MAD, i] = _med_mad(work, SORT, count + 1)
+        md, ma = _med_mad(work, SORT, count + 1)
+        work[MED, i], work[MAD, i] = md, ma
+        if store:  # window of length count + 1 = L from column a + i - h
+            col = (a + i - h) % cap
+            emed[j, col, count - h], emad[j, col, count - h] = md, ma
 
 
 @njit(inline="always", **_opts)
@@ -162,18 +181,30 @@ def _finite_row(x, r, j):
 
 @njit(**_opts)
 def _window(
-    hist, j, a, m, h, prm, linear, tracking, work, comp, stf, sti, finite, cached, cmed, cmad
-):
+    hist, j, a, m, h, prm, linear, tracking, work, comp, stf, sti, finite, cached, cmed, cmad,
+    sliding, k, emed, emad, estart,
+):  # fmt: skip
     """Window results of joint `j` from its `m` samples `hist[:, j, a : a+m]` (oldest
     first) into `stf[j]`, `sti[j]`. Non-finite samples take no part (spec §6): unless
     `finite` (every sample is), the finite ones are compacted into `comp` (4, 1, m).
     `cached`: `cmed`, `cmad` hold the centred statistics of the window's samples (used
-    when the window is finite)."""
-    if finite:
-        if cached:
-            _cached_stats(hist, j, a, m, h, cmed, cmad, work)
+    when the window is finite). Sliding cycle `k`: `estart[j]` is the first of the
+    unbroken run of cycles up to `k` that took the cached path, which stores the
+    truncated windows' statistics in `emed`, `emad` for `_cached_stats` to reuse."""
+    if finite and cached:
+        if not sliding:
+            _cached_stats(hist, j, a, m, h, cmed, cmad, work, emed, emad, False, False)
         else:
-            _local_stats(hist, j, a, m, h, work)
+            if estart[j] > k:
+                estart[j] = k
+            # The left ends' windows were stored at cycles k - m + h + 1 .. k - m + 2h.
+            reuse = estart[j] <= k - m + h + 1
+            _cached_stats(hist, j, a, m, h, cmed, cmad, work, emed, emad, reuse, True)
+        _finish(hist, j, a, m, prm, linear, tracking, work, stf, sti, j)
+        return
+    estart[j] = NO_RUN
+    if finite:
+        _local_stats(hist, j, a, m, h, work)
         _finish(hist, j, a, m, prm, linear, tracking, work, stf, sti, j)
         return
     c = 0
@@ -359,6 +390,10 @@ def cycle(
     lastbad,
     csort,
     csend,
+    emed,
+    emad,
+    estart,
+    sliding,
     work,
     comp,
     values,
@@ -432,6 +467,11 @@ def cycle(
                     cached,
                     cmed,
                     cmad,
+                    sliding,
+                    k,
+                    emed,
+                    emad,
+                    estart,
                 )
             pos, vel, tau, des = x[0, r, j], x[1, r, j], x[2, r, j], x[3, r, j]
             ppos, pvel, ptau, pdes = hist[0, j, w], hist[1, j, w], hist[2, j, w], hist[3, j, w]
@@ -518,6 +558,9 @@ def run(
     lastbad,
     csort,
     csend,
+    emed,
+    emad,
+    estart,
     values,
     thresholds,
     ranges,
@@ -568,6 +611,10 @@ def run(
             lastbad,
             csort,
             csend,
+            emed,
+            emad,
+            estart,
+            sliding,
             work,
             comp,
             values,

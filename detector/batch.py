@@ -10,7 +10,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 from . import _kernel
 from .command import grace_series
 from .config import DetectorConfig
-from .core import Detector, as_joint_ids, check_sample
+from .core import as_joint_ids, check_sample
 from .identify import identify
 from .output import Series, empty_arrays
 from .residual import (
@@ -21,6 +21,7 @@ from .residual import (
     residual_series,
     servo_settings,
 )
+from .segments import cores, run_segments
 from .sliding import sliding_local_stats
 from .window import finish, window_stats
 
@@ -41,12 +42,15 @@ def detect(
     *,
     momentum: object = None,
     beta: object = None,
+    workers: int | None = None,
 ) -> Series:
     """Run the detector over a whole recording; each input `(T, n)`.
 
     Gives exactly what `Detector.step` gives when fed the rows one at a time.
     `momentum`, `beta` `(T, n)`: as in `Detector.step` (residual modes only;
     `sim.dynamics.offline_terms` computes them from recorded joint states).
+    `workers`: threads of the compiled kernel (default: one per available CPU; the
+    numpy path uses one); the result does not depend on it.
     """
     cfg = cfg if cfg is not None else DetectorConfig()
     if not isinstance(cfg, DetectorConfig):
@@ -63,8 +67,12 @@ def detect(
     ]
     n_cycles, n = shape
     ids = as_joint_ids(joint_ids, n)
+    if workers is not None and (
+        isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= 256
+    ):
+        raise ValueError(f"workers must be an integer 1..256, got {workers!r}")
     if _kernel.active() is not None and n > 0:
-        return _detect_kernel(sig, cfg, ids, momentum, beta)
+        return _detect_kernel(sig, cfg, ids, momentum, beta, workers)
     x = np.stack(sig)
     m = cfg.window
     out = empty_arrays(shape)
@@ -153,15 +161,17 @@ def _detect_kernel(
     ids: np.ndarray,
     momentum: object,
     beta: object,
+    workers: int | None,
 ) -> Series:
     """`detect` through the compiled kernel: a fresh stream over the whole run (so it is
     `step` by construction), the residual from `residual_series` as on the numpy path.
-    Working memory beyond inputs and outputs: the stream's state and one stacked chunk."""
+    Working memory beyond inputs and outputs: per thread, the stream's state and one
+    stacked chunk (`detector.segments`)."""
     shape = sig[0].shape
-    n_cycles, n = shape
+    n_cycles = shape[0]
     m = cfg.window
     res = _residual(sig, cfg, momentum, beta) if cfg.uses_residual else None
-    out = _kernel.unpack(Detector(cfg, n, ids)._run_chunks(sig))
+    out = _kernel.unpack(run_segments(sig, cfg, ids, cores() if workers is None else workers))
     out["residual"], out["residual_flag"] = np.zeros(shape), np.zeros(shape, dtype=bool)
     if res is not None:
         out["residual"], out["residual_flag"], rfault = res

@@ -23,6 +23,10 @@ from .residual import (
 from .sliding import SlidingHampel
 from .window import WindowStats, finish, window_stats
 
+#: `Detector._kestart` of no run (detector/_kernel_impl.py's NO_RUN; that module needs
+#: numba, so the value is repeated here).
+NO_RUN = 1 << 62
+
 __all__ = ["Detector", "as_joint_ids", "check_sample"]
 
 
@@ -88,6 +92,14 @@ class Detector:
         self._klastbad = np.full(self._n, -1, dtype=np.int64)  # newest non-finite sample
         self._kcsort = np.zeros((self._n, MAX_HAMPEL_WINDOW))  # sorted torque neighbourhoods
         self._kcsend = np.full(self._n, -1, dtype=np.int64)
+        self._kends(self._cfg.hampel_window)
+
+    def _kends(self, hampel_window: int) -> None:
+        """The kernel's store of truncated-window statistics (sliding updates)."""
+        h = max(1, (hampel_window - 1) // 2)
+        self._kemed = np.zeros((self._n, self._cap, h))
+        self._kemad = np.zeros((self._n, self._cap, h))
+        self._kestart = np.full(self._n, NO_RUN, dtype=np.int64)
 
     @property
     def cfg(self) -> DetectorConfig:
@@ -154,7 +166,17 @@ class Detector:
         self._kprm = _kernel.params(cfg)
         self._kfresh = self._count
         self._kcsend[:] = -1
+        self._kends(cfg.hampel_window)
         self._stale = True
+
+    def _start_at(self, k0: int) -> None:
+        """Make this fresh kernel detector's next cycle `k0`, with nothing before it (as
+        if every earlier sample were missing): a segment of a batch run
+        (`detector.segments`)."""
+        if self._count != 0 or self._impl is None:
+            raise RuntimeError("_start_at needs a fresh detector on the kernel path")
+        self._count = self._kfresh = k0
+        self._klastbad[:] = k0 - 1
 
     def _latest(self, length: int, offset: int = 0) -> np.ndarray:
         """(4, n, length) samples, oldest first, ending `offset` samples before the newest."""
@@ -278,7 +300,7 @@ class Detector:
         self._w = self._impl.run(
             self._hist, self._w, k0, self._stale, x, prm, iprm, sliding,
             self._kstf, self._ksti, self._kcmed, self._kcmad, self._kfresh, self._klastbad,
-            self._kcsort, self._kcsend, *arrays,
+            self._kcsort, self._kcsend, self._kemed, self._kemad, self._kestart, *arrays,
         )  # fmt: skip
         self._count += x.shape[1]
         if self._count > m:
@@ -319,11 +341,15 @@ class Detector:
         out["residual"], out["residual_flag"] = np.zeros(shape), np.zeros(shape, dtype=bool)
         return Series(ready=np.arange(k0, k0 + t_len) >= m, joint_ids=self._ids, **out)
 
-    def _run_chunks(self, sig: Sequence[np.ndarray]) -> tuple[np.ndarray, ...]:
+    def _run_chunks(
+        self, sig: Sequence[np.ndarray], arrays: tuple[np.ndarray, ...] | None = None
+    ) -> tuple[np.ndarray, ...]:
         """`_run_kernel` over `(T, n)` signals, stacked `CHUNK` rows at a time straight into
-        the outputs (the working memory beyond them: 4 · CHUNK · n floats)."""
+        the outputs (zeroed `_kernel.outputs`, new if None; the working memory beyond
+        them: 4 · CHUNK · n floats)."""
         t_len = sig[0].shape[0]
-        arrays = _kernel.outputs((t_len, self._n))
+        if arrays is None:
+            arrays = _kernel.outputs((t_len, self._n))
         for a in range(0, t_len, CHUNK):
             part = tuple(arr[a : a + CHUNK] for arr in arrays)  # views: written in place
             self._run_kernel(np.stack([s[a : a + CHUNK] for s in sig]), part)

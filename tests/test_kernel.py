@@ -246,3 +246,27 @@ def test_unknown_choice_is_refused():
     proc = _python("import detector", JOINTGUARD_KERNEL="fortran")
     assert proc.returncode != 0
     assert "JOINTGUARD_KERNEL must be one of ('auto', 'numba', 'numpy')" in proc.stderr
+
+
+@SETTINGS
+@given(sig=signals(max_t=400, nonfinite=True), cfg=every_option(), workers=st.integers(2, 5))
+def test_detect_on_several_threads_equals_one(sig, cfg, workers):
+    """`detect` cut into segments, one thread each, each segment's detector started
+    `segments.lead(cfg)` cycles early (every option, non-finite samples): what one
+    thread gives, which is what the numpy path gives."""
+    from detector import segments
+
+    with kernel("numba"), pytest.MonkeyPatch.context() as mp:
+        mp.setattr(segments, "MIN_SEGMENT", 1)  # as many segments as the lead-in allows
+        one = detect(*sig, cfg, workers=1)
+        _same(detect(*sig, cfg, workers=workers), one)
+    if len(sig[0]) >= 2 * segments.lead(cfg):  # the case was cut: check it once more
+        with kernel("numpy"):
+            _same(detect(*sig, cfg), one)
+
+
+@pytest.mark.parametrize("workers", [0, -1, 1.5, True, "2", 257])
+def test_detect_refuses_a_bad_worker_count(workers):
+    sig = np.zeros((4, 30, 2))
+    with pytest.raises(ValueError, match=r"workers must be an integer 1\.\.256"):
+        detect(*sig, workers=workers)
