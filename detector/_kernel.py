@@ -148,7 +148,7 @@ def warm() -> float | None:
             cfg = DetectorConfig(window=3, hampel_window=3, update=update)
             prm, iprm = params(cfg)
             n, t_len = 1, 5
-            x = np.zeros((4, t_len, n))
+            x = tuple(np.zeros((t_len, n)) for _ in range(4))
             hist = np.full((4, n, 4 * cfg.window), np.nan)
             stf, sti = np.zeros((n, 8)), np.zeros((n, 2), dtype=np.int64)
             cmed, cmad = np.zeros((n, 4 * cfg.window)), np.zeros((n, 4 * cfg.window))
@@ -160,5 +160,8 @@ def warm() -> float | None:
                 np.full(n, 1 << 62),
                 *outputs((t_len, n)),
             )  # fmt: skip
+        z = np.zeros((5, 1))
+        impl.gate_run(z, z, np.ones(1), 2, np.empty_like(z))
+        impl.observer_run(np.zeros((5, 1), dtype=bool), z, 0.5, np.empty_like(z))
         _warm_s = time.perf_counter() - t0
     return _warm_s

@@ -1,4 +1,6 @@
-"""The compiled detector kernel: the conditions of spec §2-3, §6, §9 as scalar loops.
+"""The compiled detector kernel: the conditions of spec §2-3, §6, §9 as scalar loops
+(`run`), and the residual's two recursions over cycles in batch (`gate_run`,
+`observer_run`: `detector.residual.residual_series`).
 
 Imported only by `detector._kernel` when numba is present (never import it directly).
 The arithmetic is the numpy path's, operation for operation (medians as `0.5·(a+b)` of the
@@ -175,7 +177,7 @@ def _finite(src, j, a):
 
 @njit(inline="always", **_opts)
 def _finite_row(x, r, j):
-    p, v, t, d = x[0, r, j], x[1, r, j], x[2, r, j], x[3, r, j]
+    p, v, t, d = x[0][r, j], x[1][r, j], x[2][r, j], x[3][r, j]
     return ((p - p) + (v - v) + (t - t) + (d - d)) == 0.0
 
 
@@ -410,14 +412,15 @@ def cycle(
     jready,
     outliers,
 ):
-    """Cycle `k` (row `r` of `x` (4, T, n)) for every joint, outputs into row `r`, then the
-    sample pushed into the ring and the centred statistics of sample `k - h` computed.
+    """Cycle `k` (row `r` of `x` = (Pc, Vc, Tc, Pd), each (T, n)) for every joint, outputs
+    into row `r`, then the sample pushed into the ring and the centred statistics of
+    sample `k - h` computed.
 
     `prm` float64: dt, n_sigmas, scale ×3, floor ×3, grace_jerk, grace_scale.
     `iprm` int64: window, h, linear fill, tracking, fusion need (1-3), grace cycles G.
     `own` (n,) bool scratch: the joints in their own grace. Returns the new newest column.
     """
-    n = x.shape[2]
+    n = x[0].shape[1]
     cap = hist.shape[2] // 2
     m, h, linear, tracking, need, g = iprm[0], iprm[1], iprm[2], iprm[3], iprm[4], iprm[5]
     dt = prm[0]
@@ -431,7 +434,7 @@ def cycle(
                 own[j] = False
                 for back in range(g):
                     col = base - back  # Pd[k-back] is at col (this cycle's when back == 0)
-                    p0 = x[3, r, j] if back == 0 else hist[3, j, col]
+                    p0 = x[3][r, j] if back == 0 else hist[3, j, col]
                     jerk = (
                         abs(
                             (p0 - hist[3, j, col - 3])
@@ -473,7 +476,7 @@ def cycle(
                     emad,
                     estart,
                 )
-            pos, vel, tau, des = x[0, r, j], x[1, r, j], x[2, r, j], x[3, r, j]
+            pos, vel, tau, des = x[0][r, j], x[1][r, j], x[2][r, j], x[3][r, j]
             ppos, pvel, ptau, pdes = hist[0, j, w], hist[1, j, w], hist[2, j, w], hist[3, j, w]
             bad = ((pos - pos) + (vel - vel) + (tau - tau) + (des - des)) != 0.0
             ready = sti[j, 1] == 1
@@ -512,8 +515,8 @@ def cycle(
             fault[r, j] = not _finite_row(x, r, j)
     for j in range(n):
         for s in range(4):
-            hist[s, j, w_next] = x[s, r, j]
-            hist[s, j, w_next + cap] = x[s, r, j]
+            hist[s, j, w_next] = x[s][r, j]
+            hist[s, j, w_next + cap] = x[s][r, j]
         if not _finite_row(x, r, j):
             lastbad[j] = k
     # Centred statistics of sample k - h, whose neighbourhood k-2h .. k is now complete,
@@ -575,15 +578,16 @@ def run(
     jready,
     outliers,
 ):
-    """Cycles `k0 .. k0+T-1` of `x` (4, T, n), as `cycle` one after the other, into outputs
-    with a leading `T` axis, zeroed by the caller. The only entry
-    point (one compilation serves streaming and batch). Returns the newest column."""
-    n = x.shape[2]
+    """Cycles `k0 .. k0+T-1` of `x` = (Pc, Vc, Tc, Pd), each (T, n), as `cycle` one after
+    the other, into outputs with a leading `T` axis, zeroed by the caller. The entry point
+    of the conditions (one compilation serves streaming and batch). Returns the newest
+    column."""
+    n = x[0].shape[1]
     m = iprm[0]
     work = np.empty((5, m))
     comp = np.empty((4, 1, m))
     own = np.zeros(n, dtype=np.bool_)
-    for r in range(x.shape[1]):
+    for r in range(x[0].shape[0]):
         k = k0 + r
         if sliding:
             recompute, offset = True, 0
@@ -632,3 +636,35 @@ def run(
             outliers,
         )
     return w
+
+
+@njit(**_opts)
+def gate_run(tau, pred, gate, max_gated, out):
+    """The servo gate over a run (`residual.gate_torque` row by row, from no reading kept
+    and no run): `tau`, `pred` (T, n), `gate` (n,); the gated torques into `out`."""
+    n_cycles, n = tau.shape
+    for j in range(n):
+        kept = np.nan
+        run = 0
+        g = gate[j]
+        for k in range(n_cycles):
+            t, p = tau[k, j], pred[k, j]
+            bad = abs(t - p) > g and abs(t - kept) > g and run < max_gated
+            out[k, j] = p if bad else t
+            if not bad and t - t == 0.0:
+                kept = t
+            run = run + 1 if bad else 0
+
+
+@njit(**_opts)
+def observer_run(upd, e, a, out):
+    """The observer's recursion `r = a·r + (1 − a)·e` where `upd`, else held, from r = 0:
+    `upd`, `e` (T, n); `r` of each row into `out` (T, n)."""
+    n_cycles, n = e.shape
+    b = 1.0 - a
+    for j in range(n):
+        r = 0.0
+        for k in range(n_cycles):
+            if upd[k, j]:
+                r = a * r + b * e[k, j]
+            out[k, j] = r

@@ -241,7 +241,7 @@ class Detector:
                 raise RuntimeError("residual observer without a residual_threshold")
             res = (r, residual_flags(r, valid, self._thr, cfg.residual_margin), rfault)
         if self._impl is not None:
-            out = _kernel.unpack(self._run_kernel(cur[:, None, :]), 0)
+            out = _kernel.unpack(self._run_kernel([s[None] for s in cur]), 0)
             _with_residual(out, res, cfg.mode, k >= m)
             return StepOutput(ready=k >= m, joint_ids=self._ids, **out)
         if k < m:
@@ -286,14 +286,16 @@ class Detector:
         )
 
     def _run_kernel(
-        self, x: np.ndarray, arrays: tuple[np.ndarray, ...] | None = None
+        self, x: Sequence[np.ndarray], arrays: tuple[np.ndarray, ...] | None = None
     ) -> tuple[np.ndarray, ...]:
-        """The conditions of cycles `count .. count+T-1` from `x` (4, T, n), through the
-        kernel, advancing the stream, into `arrays` (zeroed `_kernel.outputs`, new if None)."""
+        """The conditions of cycles `count .. count+T-1` from `x` = [q, qd, tau, q_des],
+        each `(T, n)` float64, through the kernel, advancing the stream, into `arrays`
+        (zeroed `_kernel.outputs`, new if None)."""
         if self._impl is None:
             raise RuntimeError("the numpy path has no kernel")
+        x = tuple(np.ascontiguousarray(s) for s in x)  # one compiled signature
         if arrays is None:
-            arrays = _kernel.outputs(x.shape[1:])
+            arrays = _kernel.outputs(x[0].shape)
         k0, m = self._count, self._cfg.window
         prm, iprm = self._kprm
         sliding = self._cfg.update == "sliding"
@@ -302,7 +304,7 @@ class Detector:
             self._kstf, self._ksti, self._kcmed, self._kcmad, self._kfresh, self._klastbad,
             self._kcsort, self._kcsend, self._kemed, self._kemad, self._kestart, *arrays,
         )  # fmt: skip
-        self._count += x.shape[1]
+        self._count += x[0].shape[0]
         if self._count > m:
             self._stale = False
         return arrays
@@ -344,15 +346,15 @@ class Detector:
     def _run_chunks(
         self, sig: Sequence[np.ndarray], arrays: tuple[np.ndarray, ...] | None = None
     ) -> tuple[np.ndarray, ...]:
-        """`_run_kernel` over `(T, n)` signals, stacked `CHUNK` rows at a time straight into
+        """`_run_kernel` over `(T, n)` signals, `CHUNK` rows at a time straight into
         the outputs (zeroed `_kernel.outputs`, new if None; the working memory beyond
-        them: 4 · CHUNK · n floats)."""
+        them: 4 · CHUNK · n floats, where a signal is not C-contiguous float64)."""
         t_len = sig[0].shape[0]
         if arrays is None:
             arrays = _kernel.outputs((t_len, self._n))
         for a in range(0, t_len, CHUNK):
             part = tuple(arr[a : a + CHUNK] for arr in arrays)  # views: written in place
-            self._run_kernel(np.stack([s[a : a + CHUNK] for s in sig]), part)
+            self._run_kernel([s[a : a + CHUNK] for s in sig], part)
         return arrays
 
 

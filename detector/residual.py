@@ -44,6 +44,7 @@ import math
 
 import numpy as np
 
+from . import _kernel
 from .arrays import check_sample
 
 __all__ = ["MAX_GATED", "ResidualObserver", "gate_torque", "median_window", "residual_series"]
@@ -187,16 +188,21 @@ def residual_series(
     """`(r, valid)`, each `(T, n)`, over a whole run: `ResidualObserver.step` row by row,
     with the element-wise work done on whole arrays (the recursions are loops of `(n,)`
     vector operations). The gate's arguments as in `ResidualObserver`; `q, qd, q_des`
-    `(T, n)` when it is on."""
+    `(T, n)` when it is on. With the compiled kernel (`detector._kernel`) the two
+    recursions over cycles run compiled, giving the same bits."""
     n_cycles, n = tau.shape
+    impl = _kernel.active()
     if gate is not None:
         servo = _Servo(gate, servo_kp, servo_kv, servo_limit)
         pred = servo.predict(q, qd, q_des)
         gated = np.empty_like(tau)
-        run = np.zeros(n, dtype=np.int64)
-        kept = np.full(n, np.nan)
-        for k in range(n_cycles):
-            gated[k], kept, run = gate_torque(tau[k], pred[k], kept, servo.gate, run)
+        if impl is not None:
+            impl.gate_run(*map(np.ascontiguousarray, (tau, pred, servo.gate)), MAX_GATED, gated)
+        else:
+            run = np.zeros(n, dtype=np.int64)
+            kept = np.full(n, np.nan)
+            for k in range(n_cycles):
+                gated[k], kept, run = gate_torque(tau[k], pred[k], kept, servo.gate, run)
         tau = gated
     w = int(median)
     d = (w - 1) // 2
@@ -221,6 +227,9 @@ def residual_series(
         upd = v & has_prev
         e = (pc - p_prev) / dt - tau_med + bc
     a = math.exp(-float(gain) * float(dt))
+    if impl is not None:
+        impl.observer_run(upd, np.ascontiguousarray(e), a, r_out[w - 1 :])
+        return r_out, valid
     r = np.zeros(n)
     for i in range(len(e)):
         r = np.where(upd[i], a * r + (1.0 - a) * e[i], r)

@@ -73,14 +73,15 @@ def run_segments(
             det._run_chunks([s[a - pre : a] for s in sig], _kernel.outputs((pre, n)))
         det._run_chunks([s[a:b] for s in sig], tuple(arr[a:b] for arr in arrays))
 
+    # The outputs' first touch, in order, before any kernel writes: the kernel's
+    # interleaved first writes to 13 fresh arrays fault far more slowly (block mode, one
+    # thread: 66 ms for 2 min of 29 joints, 47 ms with this), and faults from two threads
+    # at once contend (4.8 M/s on two threads against 7.2 on one, without this).
+    for arr in arrays:
+        arr.fill(0)
     if parts == 1:
         segment(0)
     else:
-        # The outputs' first touch here, before the threads: faults on fresh (huge) pages
-        # while another thread runs contend, costing more than the second core gains
-        # (block mode: 4.8 M/s on two threads, 7.2 on one; 11.4 with this).
-        for arr in arrays:
-            arr.fill(0)
         with ThreadPoolExecutor(parts, thread_name_prefix="detect") as pool:
             for done in [pool.submit(segment, i) for i in range(parts)]:
                 done.result()  # re-raises a thread's error here

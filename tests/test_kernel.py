@@ -270,3 +270,29 @@ def test_detect_refuses_a_bad_worker_count(workers):
     sig = np.zeros((4, 30, 2))
     with pytest.raises(ValueError, match=r"workers must be an integer 1\.\.256"):
         detect(*sig, workers=workers)
+
+
+@SETTINGS
+@given(
+    sig=signals(max_t=120, nonfinite=True),
+    median=st.sampled_from([1, 3, 5]),
+    seed=st.integers(0, 2**16),
+    limit=st.booleans(),
+)
+def test_compiled_residual_recursions_equal_numpy(sig, median, seed, limit):
+    """`residual_series`'s servo gate and observer recursion, compiled, against numpy."""
+    from detector.residual import residual_series
+
+    q, qd, tau, q_des = sig
+    t, n = tau.shape
+    rng = np.random.default_rng(seed)
+    p = rng.normal(0, 0.05, (t, n)).cumsum(axis=0)
+    beta = rng.normal(0, 1.0, (t, n))
+    servo = (np.full(n, 0.5), np.full(n, 20.0), np.full(n, 0.3), np.full(n, 2.0) if limit else None)
+    args = (tau, p, beta, 50.0, median, 0.008, *servo, q, qd, q_des)
+    with kernel("numpy"):
+        ref = residual_series(*args)
+    with kernel("numba"):
+        got = residual_series(*args)
+    for a, b in zip(got, ref, strict=True):
+        np.testing.assert_array_equal(a, b)
