@@ -48,7 +48,12 @@ _opts: dict[str, Any] = {"nogil": True, "error_model": "numpy"}
 def njit(inline: str = "never", **opts: Any) -> Callable[[Callable], Any]:
     """numba.njit with the compiled code cached on disk (beside this file, else in numba's
     user-wide cache directory); where neither is writable numba refuses to cache, and the
-    kernel compiles once per process instead (silently: a read-only install is normal)."""
+    kernel compiles once per process instead (silently: a read-only install is normal).
+
+    `inline="always"` on the per-window functions: a call of a compiled function that
+    takes a dozen arrays costs more than its work (their fields are passed one by one and
+    their reference counts touched): inlined, a sliding cycle takes 18 % less time, and
+    the kernel about twice as long to compile (about 20 s on a quiet machine)."""
 
     def wrap(fn):
         try:
@@ -132,7 +137,7 @@ def _local_stats(src, j, a, c, h, work):
         work[MED, i], work[MAD, i] = _med_mad(work, SORT, count)
 
 
-@njit(**_opts)
+@njit(inline="always", **_opts)
 def _cached_stats(hist, j, a, m, h, cmed, cmad, work, emed, emad, reuse, store):
     """`_local_stats` of a full finite window `hist[:, j, a : a+m]` whose interior positions
     `h .. m-1-h` have their centred statistics in `cmed`, `cmad` (same columns): only the
@@ -181,7 +186,7 @@ def _finite_row(x, r, j):
     return ((p - p) + (v - v) + (t - t) + (d - d)) == 0.0
 
 
-@njit(**_opts)
+@njit(inline="always", **_opts)
 def _window(
     hist, j, a, m, h, prm, linear, tracking, work, comp, stf, sti, finite, cached, cmed, cmad,
     sliding, k, emed, emad, estart,
@@ -296,7 +301,7 @@ def _median_rank(buf, r, c, scratch, sr):
     return _median(scratch, sr, c)
 
 
-@njit(**_opts)
+@njit(inline="always", **_opts)
 def _finish(src, js, a, c, prm, linear, tracking, work, stf, sti, j):
     """The rest of `_window` for `c` finite samples `src[:, js, a : a+c]` whose local
     median and MAD are in `work`: outliers, the filled torque, requirements, ranges."""
