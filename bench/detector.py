@@ -9,8 +9,9 @@ straightforward reference measured in the same run, with the ratio:
   detector below (recomputes the whole window every cycle); the detector's steps and the
   naive ones are interleaved so that load from other processes hits both alike;
 - batch `detect` per update mode (M joint-samples/s and × real time at 125 Hz) on
-  `--minutes` of data, against the pure-numpy path (`JOINTGUARD_KERNEL=numpy`, the
-  reference and fallback) on the same data, repeats interleaved, medians;
+  `--minutes` of data, on every core (its default) and on one thread, against the
+  pure-numpy path (`JOINTGUARD_KERNEL=numpy`, the reference and fallback) on the same
+  data, repeats interleaved, medians;
 - with `--sim`: `Simulator.step` against the 8 raw `mj_step` of its model;
 - the kernel's compile (or cache load) time, and memory: the step's allocations after
   thousands of cycles (tracemalloc) and the batch's peak beyond its output.
@@ -32,6 +33,7 @@ import numpy as np
 
 from detector import Detector, DetectorConfig, _kernel, detect
 from detector.hampel import MAD_SCALE
+from detector.segments import cores
 
 
 class NaiveSliding:
@@ -136,30 +138,38 @@ def bench_step(cycles: int, n: int) -> dict[str, Any]:
 
 
 def bench_detect(minutes: float, n: int, repeats: int) -> dict[str, Any]:
-    """Batch throughput per update mode: the active path against the numpy path."""
+    """Batch throughput per update mode: the active path on every core (`detect`'s
+    default) and on one, against the numpy path; repeats interleaved, medians."""
     cycles = int(minutes * 60 * 125)
     sig = synthetic(cycles, n, seed=1)
     active = _kernel.name()
-    out: dict[str, Any] = {"cycles": cycles}
+    threads = cores() if active != "numpy" else 1
+    out: dict[str, Any] = {"cycles": cycles, "threads": threads}
+    runs = {"all": (active, None), "one": (active, 1), "numpy": ("numpy", None)}
+    if threads == 1:
+        del runs["one"]
     for update in ("block", "sliding"):
         cfg = DetectorConfig(update=update)
-        times: dict[str, list[float]] = {active: [], "numpy": []}
+        times: dict[str, list[float]] = {key: [] for key in runs}
         for _ in range(repeats):
-            for impl in dict.fromkeys((active, "numpy")):
+            for key, (impl, workers) in runs.items():
                 _kernel.use(impl)  # type: ignore[arg-type]
                 t0 = time.perf_counter()
-                detect(*sig, cfg)
-                times[impl].append(time.perf_counter() - t0)
+                detect(*sig, cfg, workers=workers)
+                times[key].append(time.perf_counter() - t0)
         _kernel.use(active)  # type: ignore[arg-type]
         med = {k: float(np.median(v)) for k, v in times.items()}
+        one = med.get("one", med["all"])
         out[update] = {
-            "seconds": med[active],
-            "mjs_per_s": cycles * n / med[active] / 1e6,
-            "x_real_time": cycles / 125 / med[active],
+            "seconds": med["all"],
+            "mjs_per_s": cycles * n / med["all"] / 1e6,
+            "x_real_time": cycles / 125 / med["all"],
+            "one_thread_mjs_per_s": cycles * n / one / 1e6,
+            "thread_speedup": one / med["all"],
             "numpy_seconds": med["numpy"],
             "numpy_mjs_per_s": cycles * n / med["numpy"] / 1e6,
-            "speedup_vs_numpy": med["numpy"] / med[active],
-            "hour_seconds": 3600 * 125 / (cycles / med[active]),
+            "speedup_vs_numpy": med["numpy"] / med["all"],
+            "hour_seconds": 3600 * 125 / (cycles / med["all"]),
         }
     return out
 
@@ -197,27 +207,24 @@ def bench_memory(n: int) -> dict[str, Any]:
     return out
 
 
-def bench_sim(cycles: int) -> dict[str, Any]:
-    """`Simulator.step` against the raw physics of one cycle (`substeps` mj_step)."""
-    import mujoco
+def bench_sim(cycles: int, repeats: int = 3) -> dict[str, Any]:
+    """`Simulator.step` against the raw physics of the same cycle (`substeps` mj_step on a
+    second MjData in lockstep), per scenario (every motion, teleop, idle with a hit every
+    second; mounted and standing), `cycles` per scenario over `repeats` seeds, medians
+    (`bench.sim.step_vs_raw_table`). Top-level figures: mounted idle (as before); ``worst``:
+    the largest ratio of the motions and teleop (the hit scenario is listed, not counted:
+    its raw run flies no mallet)."""
+    from bench.sim import step_vs_raw_table
 
-    from sim import SimConfig, Simulator
-
-    s = Simulator(SimConfig(seed=0))
-    s.run(0.5)
-    raw = mujoco.MjData(s.model)
-    raw.qpos[:] = s.data.qpos
-    ours, theirs = [], []
-    for _ in range(cycles):
-        t0 = time.perf_counter()
-        s.step()
-        t1 = time.perf_counter()
-        mujoco.mj_step(s.model, raw, s.cfg.substeps)
-        t2 = time.perf_counter()
-        ours.append((t1 - t0) * 1e6)
-        theirs.append((t2 - t1) * 1e6)
-    o, r = float(np.median(ours)), float(np.median(theirs))
-    return {"step_median_us": o, "raw_physics_median_us": r, "ratio": o / r}
+    table = step_vs_raw_table(max(1, cycles // repeats), repeats)
+    moving = {k: f["ratio"] for k, f in table.items() if not k.endswith("hits")}
+    worst = max(moving, key=lambda k: moving[k])
+    return {
+        **table["mounted/idle"],
+        "scenarios": table,
+        "worst": worst,
+        "worst_ratio": moving[worst],
+    }
 
 
 def _print(report: dict[str, Any]) -> None:
@@ -240,8 +247,10 @@ def _print(report: dict[str, Any]) -> None:
             f = d[update]
             print(
                 f"detect {update:7s} n={n:>3s}: {f['mjs_per_s']:7.2f} M joint-samples/s "
-                f"({f['x_real_time']:7.0f}x real time, an hour in {f['hour_seconds']:6.1f} s)"
-                f"   numpy path {f['numpy_mjs_per_s']:6.2f} M/s -> {f['speedup_vs_numpy']:.1f}x"
+                f"on {d['threads']} thread(s) "
+                f"({f['x_real_time']:6.0f}x real time, an hour in {f['hour_seconds']:5.1f} s; "
+                f"1 thread {f['one_thread_mjs_per_s']:5.2f} M/s)"
+                f"   numpy path {f['numpy_mjs_per_s']:5.2f} M/s -> {f['speedup_vs_numpy']:.1f}x"
             )
     if "memory" in report:
         mem = report["memory"]
@@ -253,11 +262,15 @@ def _print(report: dict[str, Any]) -> None:
                     f"working {f['working_mb']:.1f} MB"
                 )
     if "sim" in report:
-        f = report["sim"]
-        print(
-            f"Simulator.step {f['step_median_us']:.0f}µs vs raw physics "
-            f"{f['raw_physics_median_us']:.0f}µs -> {f['ratio']:.2f}x"
-        )
+        print("Simulator.step vs raw physics of the same cycle (medians over seeds):")
+        for key, f in report["sim"]["scenarios"].items():
+            print(
+                f"  {key:20s} {f['step_median_us']:6.0f}µs vs "
+                f"{f['raw_physics_median_us']:6.0f}µs -> {f['ratio']:.3f}x"
+                f"   (each seed: {', '.join(map(str, f['ratios']))})"
+            )
+        sim = report["sim"]
+        print(f"  worst (motions, teleop): {sim['worst']} {sim['worst_ratio']:.3f}x")
 
 
 def main() -> None:

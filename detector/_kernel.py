@@ -11,6 +11,7 @@ Both give the same results (tests/test_kernel.py). numba is an optional dependen
 
 from __future__ import annotations
 
+import importlib
 import os
 import time
 from types import ModuleType
@@ -25,6 +26,7 @@ __all__ = [
     "KERNELS",
     "Kernel",
     "active",
+    "load_kernel",
     "name",
     "outputs",
     "params",
@@ -41,13 +43,17 @@ _impl: ModuleType | None = None
 _warm_s: float | None = None
 
 
-def _load(choice: str) -> ModuleType | None:
+def load_kernel(choice: str, module: str) -> ModuleType | None:
+    """The compiled module `module` (an absolute name, e.g. "detector._kernel_impl") for a
+    `JOINTGUARD_KERNEL` value `choice`, or None for the numpy path: "auto" imports it if
+    numba is there, "numba" must (an ImportError naming the missing package), "numpy"
+    never imports it. The simulator's kernel (`sim._kernel`) takes the same switch."""
     if choice not in KERNELS:
         raise ValueError(f"{ENV} must be one of {KERNELS}, got {choice!r}")
     if choice == "numpy":
         return None
     try:
-        from . import _kernel_impl
+        return importlib.import_module(module)
     except ImportError as exc:
         if choice == "numba":
             raise ImportError(
@@ -56,7 +62,10 @@ def _load(choice: str) -> ModuleType | None:
                 f"{ENV}=numpy"
             ) from exc
         return None
-    return _kernel_impl
+
+
+def _load(choice: str) -> ModuleType | None:
+    return load_kernel(choice, f"{__package__}._kernel_impl")
 
 
 _impl = _load(os.environ.get(ENV, "auto").strip().lower() or "auto")

@@ -378,14 +378,12 @@ def _fz(x):
 
 
 @njit(**_opts)
-def cycle(
+def _rows(
     hist,
     w,
-    k,
+    k0,
+    stale,
     x,
-    r,
-    recompute,
-    offset,
     prm,
     iprm,
     own,
@@ -417,135 +415,151 @@ def cycle(
     jready,
     outliers,
 ):
-    """Cycle `k` (row `r` of `x` = (Pc, Vc, Tc, Pd), each (T, n)) for every joint, outputs
-    into row `r`, then the sample pushed into the ring and the centred statistics of
-    sample `k - h` computed.
+    """Cycles `k = k0 + r` for the rows `r` of `x` = (Pc, Vc, Tc, Pd), each (T, n): per
+    cycle, every joint's outputs into row `r`, then the sample pushed into the ring and
+    the centred statistics of sample `k - h` computed. (One call for all the rows: a
+    call per cycle, passing two dozen arrays, cost 12 % of a block-mode run.)
 
     `prm` float64: dt, n_sigmas, scale ×3, floor ×3, grace_jerk, grace_scale.
     `iprm` int64: window, h, linear fill, tracking, fusion need (1-3), grace cycles G.
-    `own` (n,) bool scratch: the joints in their own grace. Returns the new newest column.
+    `own` (n,) bool scratch: the joints in their own grace. Returns the newest column.
     """
     n = x[0].shape[1]
     cap = hist.shape[2] // 2
     m, h, linear, tracking, need, g = iprm[0], iprm[1], iprm[2], iprm[3], iprm[4], iprm[5]
     dt = prm[0]
-    w_next = (w + 1) % cap
-    if k >= m:
-        body = False
-        if g > 0:  # a commanded change on cycles k-G+1 .. k (spec §9)
-            dd = dt * dt
-            base = w + cap + 1  # column after the newest held sample
-            for j in range(n):
-                own[j] = False
-                for back in range(g):
-                    col = base - back  # Pd[k-back] is at col (this cycle's when back == 0)
-                    p0 = x[3][r, j] if back == 0 else hist[3, j, col]
-                    jerk = (
-                        abs(
-                            (p0 - hist[3, j, col - 3])
-                            - 3.0 * (hist[3, j, col - 1] - hist[3, j, col - 2])
-                        )
-                        / dd
-                    )
-                    if jerk > prm[8]:
-                        own[j] = True
-                        break
-                body = body or own[j]
-        boost = prm[9] if (body and prm[9] != 1.0) else 1.0
-        a = w + cap + 1 - offset - m  # first column of the window
-        # The interior samples' centred statistics were computed by this kernel with this
-        # hampel_window (`fresh`: the first sample pushed since the last reconfigure).
-        cached = k - offset - m + 2 * h >= fresh
-        for j in range(n):
-            if recompute:
-                _window(
-                    hist,
-                    j,
-                    a,
-                    m,
-                    h,
-                    prm,
-                    linear,
-                    tracking,
-                    work,
-                    comp,
-                    stf,
-                    sti,
-                    lastbad[j] < k - offset - m,
-                    cached,
-                    cmed,
-                    cmad,
-                    sliding,
-                    k,
-                    emed,
-                    emad,
-                    estart,
-                )
-            pos, vel, tau, des = x[0][r, j], x[1][r, j], x[2][r, j], x[3][r, j]
-            ppos, pvel, ptau, pdes = hist[0, j, w], hist[1, j, w], hist[2, j, w], hist[3, j, w]
-            bad = ((pos - pos) + (vel - vel) + (tau - tau) + (des - des)) != 0.0
-            ready = sti[j, 1] == 1
-            count = 0
-            for c in range(3):
-                if c == 0:
-                    v = abs((pos - des) - (ppos - pdes)) if tracking else abs(pos - ppos)
-                elif c == 1:
-                    v = abs(pos - des)
-                else:
-                    v = abs(tau - ptau) / dt
-                ok = v - v == 0.0
-                values[r, j, c] = v if ok else 0.0
-                thr = 0.0
-                if ready:
-                    s = stf[j, c] * prm[2 + c]
-                    thr = s if (s != s or s > prm[5 + c]) else prm[5 + c]
-                    thr = thr * boost
-                thresholds[r, j, c] = thr
-                hit = ok and ready and not bad and v > thr
-                conditions[r, j, c] = hit
-                count += hit
-            collision[r, j] = count >= need and not (g > 0 and own[j])
-            fault[r, j] = bad
-            jready[r, j] = ready
-            outliers[r, j] = sti[j, 0] if ready else 0
-            for q in range(3):
-                ranges[r, j, q] = stf[j, 3 + q] if ready else 0.0
-            readings[r, j, 0], readings[r, j, 1], readings[r, j, 2] = _fz(tau), _fz(pos), _fz(vel)
-            excess[r, j] = _fz(tau - stf[j, 6]) if ready else 0.0
-            disp[r, j] = _fz(pos - des)
-            dvel[r, j] = _fz(vel - pvel)
-            filt[r, j] = stf[j, 7] if ready else 0.0
-    else:
-        for j in range(n):
-            fault[r, j] = not _finite_row(x, r, j)
-    for j in range(n):
-        for s in range(4):
-            hist[s, j, w_next] = x[s][r, j]
-            hist[s, j, w_next + cap] = x[s][r, j]
-        if not _finite_row(x, r, j):
-            lastbad[j] = k
-    # Centred statistics of sample k - h, whose neighbourhood k-2h .. k is now complete,
-    # from the joint's sorted neighbourhood `csort[j]` slid by one sample (rebuilt after a
-    # gap). A neighbourhood holding a non-finite sample is skipped: only finite windows,
-    # which hold the whole neighbourhood of each interior sample, read the cache.
-    centre = (w_next - h) % cap
-    a = w_next + cap - 2 * h
-    ws = 2 * h + 1
-    for j in range(n):
-        if k < 2 * h or lastbad[j] >= k - 2 * h:
-            csend[j] = -1
-            continue
-        if csend[j] == k - 1:
-            _remove(csort, j, ws, hist[2, j, a - 1])
-            _insert(csort, j, ws - 1, hist[2, j, a + 2 * h])
+    for r in range(x[0].shape[0]):
+        k = k0 + r
+        if sliding:
+            recompute, offset = True, 0
         else:
-            for i in range(ws):
-                _insert(csort, j, i, hist[2, j, a + i])
-        csend[j] = k
-        md, ma = _med_mad(csort, j, ws)
-        cmed[j, centre], cmed[j, centre + cap] = md, md
-        cmad[j, centre], cmad[j, centre + cap] = ma, ma
-    return w_next
+            offset = k % m
+            recompute = offset == 0 or stale
+        if k >= m:
+            stale = False
+        w_next = (w + 1) % cap
+        if k >= m:
+            body = False
+            if g > 0:  # a commanded change on cycles k-G+1 .. k (spec §9)
+                dd = dt * dt
+                base = w + cap + 1  # column after the newest held sample
+                for j in range(n):
+                    own[j] = False
+                    for back in range(g):
+                        col = base - back  # Pd[k-back] is at col (this cycle's when back == 0)
+                        p0 = x[3][r, j] if back == 0 else hist[3, j, col]
+                        jerk = (
+                            abs(
+                                (p0 - hist[3, j, col - 3])
+                                - 3.0 * (hist[3, j, col - 1] - hist[3, j, col - 2])
+                            )
+                            / dd
+                        )
+                        if jerk > prm[8]:
+                            own[j] = True
+                            break
+                    body = body or own[j]
+            boost = prm[9] if (body and prm[9] != 1.0) else 1.0
+            a = w + cap + 1 - offset - m  # first column of the window
+            # The interior samples' centred statistics were computed by this kernel with this
+            # hampel_window (`fresh`: the first sample pushed since the last reconfigure).
+            cached = k - offset - m + 2 * h >= fresh
+            for j in range(n):
+                if recompute:
+                    _window(
+                        hist,
+                        j,
+                        a,
+                        m,
+                        h,
+                        prm,
+                        linear,
+                        tracking,
+                        work,
+                        comp,
+                        stf,
+                        sti,
+                        lastbad[j] < k - offset - m,
+                        cached,
+                        cmed,
+                        cmad,
+                        sliding,
+                        k,
+                        emed,
+                        emad,
+                        estart,
+                    )
+                pos, vel, tau, des = x[0][r, j], x[1][r, j], x[2][r, j], x[3][r, j]
+                ppos, pvel, ptau, pdes = hist[0, j, w], hist[1, j, w], hist[2, j, w], hist[3, j, w]
+                bad = ((pos - pos) + (vel - vel) + (tau - tau) + (des - des)) != 0.0
+                ready = sti[j, 1] == 1
+                count = 0
+                for c in range(3):
+                    if c == 0:
+                        v = abs((pos - des) - (ppos - pdes)) if tracking else abs(pos - ppos)
+                    elif c == 1:
+                        v = abs(pos - des)
+                    else:
+                        v = abs(tau - ptau) / dt
+                    ok = v - v == 0.0
+                    values[r, j, c] = v if ok else 0.0
+                    thr = 0.0
+                    if ready:
+                        s = stf[j, c] * prm[2 + c]
+                        thr = s if (s != s or s > prm[5 + c]) else prm[5 + c]
+                        thr = thr * boost
+                    thresholds[r, j, c] = thr
+                    hit = ok and ready and not bad and v > thr
+                    conditions[r, j, c] = hit
+                    count += hit
+                collision[r, j] = count >= need and not (g > 0 and own[j])
+                fault[r, j] = bad
+                jready[r, j] = ready
+                outliers[r, j] = sti[j, 0] if ready else 0
+                for q in range(3):
+                    ranges[r, j, q] = stf[j, 3 + q] if ready else 0.0
+                readings[r, j, 0], readings[r, j, 1], readings[r, j, 2] = (
+                    _fz(tau),
+                    _fz(pos),
+                    _fz(vel),
+                )
+                excess[r, j] = _fz(tau - stf[j, 6]) if ready else 0.0
+                disp[r, j] = _fz(pos - des)
+                dvel[r, j] = _fz(vel - pvel)
+                filt[r, j] = stf[j, 7] if ready else 0.0
+        else:
+            for j in range(n):
+                fault[r, j] = not _finite_row(x, r, j)
+        for j in range(n):
+            for s in range(4):
+                hist[s, j, w_next] = x[s][r, j]
+                hist[s, j, w_next + cap] = x[s][r, j]
+            if not _finite_row(x, r, j):
+                lastbad[j] = k
+        # Centred statistics of sample k - h, whose neighbourhood k-2h .. k is now complete,
+        # from the joint's sorted neighbourhood `csort[j]` slid by one sample (rebuilt after a
+        # gap). A neighbourhood holding a non-finite sample is skipped: only finite windows,
+        # which hold the whole neighbourhood of each interior sample, read the cache.
+        centre = (w_next - h) % cap
+        a = w_next + cap - 2 * h
+        ws = 2 * h + 1
+        for j in range(n):
+            if k < 2 * h or lastbad[j] >= k - 2 * h:
+                csend[j] = -1
+                continue
+            if csend[j] == k - 1:
+                _remove(csort, j, ws, hist[2, j, a - 1])
+                _insert(csort, j, ws - 1, hist[2, j, a + 2 * h])
+            else:
+                for i in range(ws):
+                    _insert(csort, j, i, hist[2, j, a + i])
+            csend[j] = k
+            md, ma = _med_mad(csort, j, ws)
+            cmed[j, centre], cmed[j, centre + cap] = md, md
+            cmad[j, centre], cmad[j, centre + cap] = ma, ma
+
+        w = w_next
+    return w
 
 
 @njit(**_opts)
@@ -583,8 +597,8 @@ def run(
     jready,
     outliers,
 ):
-    """Cycles `k0 .. k0+T-1` of `x` = (Pc, Vc, Tc, Pd), each (T, n), as `cycle` one after
-    the other, into outputs with a leading `T` axis, zeroed by the caller. The entry point
+    """Cycles `k0 .. k0+T-1` of `x` = (Pc, Vc, Tc, Pd), each (T, n) (`_rows`), into
+    outputs with a leading `T` axis, zeroed by the caller. The entry point
     of the conditions (one compilation serves streaming and batch). Returns the newest
     column."""
     n = x[0].shape[1]
@@ -592,54 +606,43 @@ def run(
     work = np.empty((5, m))
     comp = np.empty((4, 1, m))
     own = np.zeros(n, dtype=np.bool_)
-    for r in range(x[0].shape[0]):
-        k = k0 + r
-        if sliding:
-            recompute, offset = True, 0
-        else:
-            offset = k % m
-            recompute = offset == 0 or stale
-        if k >= m:
-            stale = False
-        w = cycle(
-            hist,
-            w,
-            k,
-            x,
-            r,
-            recompute,
-            offset,
-            prm,
-            iprm,
-            own,
-            stf,
-            sti,
-            cmed,
-            cmad,
-            fresh,
-            lastbad,
-            csort,
-            csend,
-            emed,
-            emad,
-            estart,
-            sliding,
-            work,
-            comp,
-            values,
-            thresholds,
-            ranges,
-            readings,
-            excess,
-            disp,
-            dvel,
-            filt,
-            conditions,
-            collision,
-            fault,
-            jready,
-            outliers,
-        )
+    return _rows(
+        hist,
+        w,
+        k0,
+        stale,
+        x,
+        prm,
+        iprm,
+        own,
+        stf,
+        sti,
+        cmed,
+        cmad,
+        fresh,
+        lastbad,
+        csort,
+        csend,
+        emed,
+        emad,
+        estart,
+        sliding,
+        work,
+        comp,
+        values,
+        thresholds,
+        ranges,
+        readings,
+        excess,
+        disp,
+        dvel,
+        filt,
+        conditions,
+        collision,
+        fault,
+        jready,
+        outliers,
+    )
     return w
 
 

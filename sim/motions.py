@@ -17,10 +17,11 @@ them) into desired positions within each joint's velocity and acceleration limit
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from typing import Protocol
 
 import numpy as np
 
+from . import _kernel
 from .robot import DEFAULT_POSE, JOINT_NAMES, JOINTS
 
 N = len(JOINTS)
@@ -40,63 +41,81 @@ def pose_array(pose: dict[str, float]) -> np.ndarray:
 
 
 DEFAULT = pose_array(DEFAULT_POSE)
+# np.clip's Python wrapper costs more than its arithmetic on (29,) arrays; the ufunc behind it
+# is min(max(x, lo), hi), the same values as np.minimum(np.maximum(...)) for every bound
+# here (none is NaN or a zero whose sign could matter).
+_clip: np.ufunc = (getattr(np, "_core", None) or np.core).umath.clip  # numpy 2 / 1.26
 
 
-def _fade(t: float) -> float:
-    """0 -> 1 over the first second, smooth (zero slope at both ends)."""
-    x = min(max(t, 0.0), 1.0)
-    return x * x * (3 - 2 * x)
+class Motion(Protocol):
+    """A goal pose generator: ``motion(t)`` (n,) rad at ``t`` s since it started, and
+    ``motion.block(ts)`` (len(ts), n) for many times at once, row for row the same bits."""
+
+    def __call__(self, t: float) -> np.ndarray: ...
+
+    def block(self, ts: np.ndarray) -> np.ndarray: ...
 
 
-def _oscillation(
-    base: dict[str, float], offsets: dict[str, tuple[float, float, float]], period: float
-) -> Callable[[float], np.ndarray]:
+class _Oscillation:
     """Goal = DEFAULT + base·fade + Σ amplitude·sin(2πt/period + phase)·fade.
 
     ``offsets``: joint -> (amplitude rad, phase rad, bias rad); ``bias`` shifts a 1-cos wave
     (used by squat, which only folds one way) when non-zero.
     """
-    base_arr = pose_array(base)
-    amp = pose_array({k: v[0] for k, v in offsets.items()})
-    phase = pose_array({k: v[1] for k, v in offsets.items()})
-    one_sided = pose_array({k: v[2] for k, v in offsets.items()}) != 0
-    w = 2 * math.pi / period
 
-    any_one_sided = bool(one_sided.any())
+    def __init__(
+        self, base: dict[str, float], offsets: dict[str, tuple[float, float, float]], period: float
+    ) -> None:
+        self.base = pose_array(base)
+        self.amp = pose_array({k: v[0] for k, v in offsets.items()})
+        self.phase = pose_array({k: v[1] for k, v in offsets.items()})
+        self.one_sided = pose_array({k: v[2] for k, v in offsets.items()}) != 0
+        self.w = 2 * math.pi / period
+        self._any_one_sided = bool(self.one_sided.any())
 
-    def goal(t: float) -> np.ndarray:
-        # The same arithmetic as `DEFAULT + f * (base + amp * where(one_sided, 1-cos, sin))`,
-        # bit for bit, in place on this call's own arrays (the function is shared between
-        # simulators); the cosine only where some joint is one-sided.
-        f = _fade(t)
-        x = w * t + phase
+    def __call__(self, t: float) -> np.ndarray:
+        return self.block(np.array([t]))[0]
+
+    def block(self, ts: np.ndarray) -> np.ndarray:
+        """Goals (len(ts), n) at times ``ts`` (s): `DEFAULT + f·(base + amp·where(one_sided,
+        (1 − cos x)/2, sin x))`, x = w·t + phase, f the fade-in (0 -> 1 over the first
+        second, zero slope at both ends); elementwise, so a row is the same whatever the
+        block (`Simulator.step` takes 32 cycles' goals at once). In place on this call's
+        own arrays (a motion is shared between simulators); the cosine only where some
+        joint is one-sided."""
+        x = np.multiply.outer(self.w * ts, np.ones(N))
+        np.add(x, self.phase, out=x)
         wave = np.sin(x)
-        if any_one_sided:
+        if self._any_one_sided:
             folded = np.cos(x, out=x)
             np.subtract(1, folded, out=folded)
             np.multiply(0.5, folded, out=folded)
-            np.copyto(wave, folded, where=one_sided)
-        np.multiply(amp, wave, out=wave)
-        np.add(base_arr, wave, out=wave)
-        np.multiply(f, wave, out=wave)
+            np.copyto(wave, folded, where=self.one_sided)
+        np.multiply(self.amp, wave, out=wave)
+        np.add(self.base, wave, out=wave)
+        f = np.minimum(np.maximum(ts, 0.0), 1.0)
+        f = f * f * (3 - 2 * f)  # smoothstep
+        np.multiply(f[:, None], wave, out=wave)
         return np.add(DEFAULT, wave, out=wave)
 
-    return goal
+
+class _Idle:
+    def __call__(self, t: float) -> np.ndarray:
+        return DEFAULT.copy()
+
+    def block(self, ts: np.ndarray) -> np.ndarray:
+        return np.tile(DEFAULT, (len(ts), 1))
 
 
-def _idle(t: float) -> np.ndarray:
-    return DEFAULT.copy()
-
-
-MOTION_FUNCS: dict[str, Callable[[float], np.ndarray]] = {
-    "idle": _idle,
-    "head_sweep": _oscillation({}, {"head_y": (0.8, 0.0, 0.0)}, period=4.0),
-    "wave": _oscillation(
+MOTION_FUNCS: dict[str, Motion] = {
+    "idle": _Idle(),
+    "head_sweep": _Oscillation({}, {"head_y": (0.8, 0.0, 0.0)}, period=4.0),
+    "wave": _Oscillation(
         {"r_arm_sh_r": 1.5, "r_arm_sh_p2": 1.5708},  # from -1.2: raised to 0.3 rad
         {"r_arm_el_y": (0.4, 0.0, 0.0), "r_arm_wr_r": (0.2, 0.0, 0.0)},
         period=2.0,
     ),
-    "squat": _oscillation(
+    "squat": _Oscillation(
         {},
         {
             "r_leg_hip_p": (0.6, 0.0, 1.0),
@@ -111,7 +130,7 @@ MOTION_FUNCS: dict[str, Callable[[float], np.ndarray]] = {
         },
         period=4.0,
     ),
-    "twist": _oscillation(
+    "twist": _Oscillation(
         {},
         {
             "torso_y": (0.4, 0.0, 0.0),
@@ -127,40 +146,79 @@ MOTION_FUNCS: dict[str, Callable[[float], np.ndarray]] = {
 class Smoother:
     """Desired positions that follow a goal within velocity and acceleration limits.
 
-    State: ``q`` (n,) rad, ``v`` (n,) rad/s. Each :meth:`update` moves one cycle towards the
-    goal, feeding the goal's own velocity forward so that a smooth goal is tracked without lag
-    and a jump in the goal (a new motion, an operator target) is reached smoothly.
+    State: ``q`` (n,) rad, ``v`` (n,) rad/s (rows of one (3, n) array, updated in place).
+    Each :meth:`update` moves one cycle towards the goal, feeding the goal's own velocity
+    forward so that a smooth goal is tracked without lag and a jump in the goal (a new
+    motion, an operator target) is reached smoothly.
+
+    ``compiled``: run the numba kernel (`sim._kernel_impl.smooth`, the same bits) rather
+    than numpy; None: the process default (`JOINTGUARD_KERNEL`, see `sim._kernel`).
     """
 
-    def __init__(self, q0: np.ndarray, dt: float) -> None:
-        self.q = np.array(q0, dtype=float)
-        self.v = np.zeros(N)
+    def __init__(self, q0: np.ndarray, dt: float, compiled: bool | None = None) -> None:
+        self._state = np.zeros((3, N))  # q, v, the previous clipped goal (kernel path)
+        self.q, self.v = self._state[0], self._state[1]
+        self.q[:] = q0
         self.dt = dt
-        self._prev_goal: np.ndarray | None = None
+        self._prev_goal: np.ndarray | None = None  # numpy path
+        self._has_prev = False  # kernel path: row 2 of the state holds a goal
         # The limit arrays of `update`, computed once: the same expressions, the same values.
         self._two_amax, self._neg_vmax = 2 * AMAX, -VMAX
         self._neg_adt, self._adt = -AMAX * dt, AMAX * dt
+        # dt as an array: a Python scalar operand costs a ufunc twice an array's; x / dt is
+        # the same IEEE division either way. Work buffers reused every cycle.
+        self._dt = np.full(N, dt)
+        self._e, self._a, self._c = np.empty(N), np.empty(N), np.empty(N)
+        kernel = (
+            _kernel.DEFAULT if compiled is None else _kernel.load("numba" if compiled else "numpy")
+        )
+        _kernel.warm(kernel)
+        self._smooth = None if kernel is None else kernel.smooth
+        self._prm = np.stack(
+            [LOWER, UPPER, self._two_amax, VMAX, self._neg_vmax, self._adt, self._neg_adt, self._dt]
+        )
+
+    @property
+    def compiled(self) -> bool:
+        """True when the numba kernel runs the update."""
+        return self._smooth is not None
 
     def reset_goal_velocity(self) -> None:
         """Forget the previous goal (after a switch, the goal's jump is not a velocity)."""
         self._prev_goal = None
+        self._has_prev = False
 
     def update(self, goal: np.ndarray) -> np.ndarray:
-        # np.minimum/np.maximum: np.clip's overhead dominates on (29,) arrays; count_nonzero
-        # rather than np.array_equal or .any()/.all() for the same reason.
-        dt, mx, mn = self.dt, np.maximum, np.minimum
-        goal = mn(mx(goal, LOWER), UPPER)
-        if np.count_nonzero(self.v) == 0 and np.count_nonzero(np.not_equal(goal, self.q)) == 0:
-            self._prev_goal = goal  # at rest on the goal (idle, holding): nothing to do
+        """Move one cycle towards ``goal`` (n,) rad; returns ``q`` (updated in place).
+
+        `v_target = sign(e)·min(√(2·amax·|e|), |e|/dt) + (goal − prev)/dt` clipped to
+        ±vmax (e = goal − q, the goal clipped to the joint limits; no feed-forward right
+        after a reset), `v += clip(v_target − v, ±amax·dt)`, `q = clip(q + v·dt)`; nothing
+        moves when at rest on the goal.
+        """
+        if self._smooth is not None:
+            self._smooth(goal, self._state, self._prm, self._has_prev)
+            self._has_prev = True
             return self.q
+        # count_nonzero rather than np.array_equal or .any()/.all(): their overhead dominates.
+        q, v, dt = self.q, self.v, self._dt
+        goal = _clip(goal, LOWER, UPPER)  # a new array: the next call's `prev`
+        if np.count_nonzero(v) == 0 and np.count_nonzero(np.not_equal(goal, q)) == 0:
+            self._prev_goal = goal  # at rest on the goal (idle, holding): nothing to do
+            return q
         prev = self._prev_goal
         self._prev_goal = goal
-        e = goal - self.q
-        abs_e = np.abs(e)
-        correction = np.sign(e) * mn(np.sqrt(self._two_amax * abs_e), abs_e / dt)
-        v_target = correction if prev is None else correction + (goal - prev) / dt
-        v_target = mn(mx(v_target, self._neg_vmax), VMAX)
-        dv = mn(mx(v_target - self.v, self._neg_adt), self._adt)
-        self.v = self.v + dv
-        self.q = mn(mx(self.q + self.v * dt, LOWER), UPPER)
-        return self.q
+        # In place in work buffers, one ufunc call per operation; positional `out` (a
+        # keyword costs more), but np.minimum takes it only as a keyword.
+        e = np.subtract(goal, q, self._e)
+        abs_e = np.absolute(e, self._a)
+        c = np.sqrt(np.multiply(self._two_amax, abs_e, self._c), self._c)
+        np.minimum(c, np.divide(abs_e, dt, abs_e), out=c)
+        np.multiply(np.sign(e, e), c, c)  # the correction
+        if prev is not None:
+            ff = np.subtract(goal, prev, e)
+            np.add(c, np.divide(ff, dt, ff), c)
+        _clip(c, self._neg_vmax, VMAX, c)  # v_target
+        np.add(v, _clip(np.subtract(c, v, c), self._neg_adt, self._adt, c), v)
+        _clip(np.add(q, np.multiply(v, dt, e), e), LOWER, UPPER, q)
+        return q

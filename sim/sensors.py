@@ -19,14 +19,21 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import _kernel
 from .config import SimConfig
 from .robot import JOINTS
 
 
 class SensorModel:
-    """Turns true joint state into servo readings."""
+    """Turns true joint state into servo readings.
 
-    def __init__(self, cfg: SimConfig, rng: np.random.Generator) -> None:
+    ``compiled``: `read_state` runs the numba kernel (`sim._kernel_impl.sense`, the same
+    bits) rather than numpy; None: the process default (`JOINTGUARD_KERNEL`).
+    """
+
+    def __init__(
+        self, cfg: SimConfig, rng: np.random.Generator, compiled: bool | None = None
+    ) -> None:
         self.cfg = cfg
         self.rng = rng
         sc = [j.servo_class for j in JOINTS]
@@ -47,6 +54,17 @@ class SensorModel:
         self._u = np.empty((3, self.n))
         self._scaled = np.empty((3, self.n))
         self._glitch = np.empty(self.n, dtype=bool)
+        # Views and operands made once: row 0 of the uniforms (glitch occurs), the glitch
+        # rate as an array (a Python scalar operand costs a ufunc twice an array's).
+        self._u0 = self._u[0]
+        self._true_rows = (self._true[0], self._true[1], self._true[2])
+        self._rate = np.full(self.n, cfg.glitch_rate)
+        self._normal, self._uniform = rng.standard_normal, rng.random
+        kernel = (
+            _kernel.DEFAULT if compiled is None else _kernel.load("numba" if compiled else "numpy")
+        )
+        self._sense = None if kernel is None else kernel.sense
+        self._prm = np.concatenate([self._inv_lsb, self._sigma, self._lsb, self._rate[None]])
 
     def read(
         self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray
@@ -58,19 +76,45 @@ class SensorModel:
 
     def read_true(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Like `read`, with the true state already in `true` ((3, n): q, qd, tau rows)."""
-        noise = self.rng.standard_normal(out=self._noise)
-        u = self.rng.random(out=self._u)  # glitch: occurs, size, sign
-        # Noise in LSB, then rounding to the reading's quantum, all three signals at once.
+        noise = self._normal(out=self._noise)
+        u = self._uniform(out=self._u)  # glitch: occurs, size, sign
+        # Noise in LSB, then rounding to the reading's quantum, all three signals at once
+        # (positional `out`: a keyword costs more).
         scaled = np.multiply(self._true, self._inv_lsb, self._scaled)
         np.add(scaled, np.multiply(self._sigma, noise, noise), scaled)
         np.rint(scaled, scaled)  # what np.round does with decimals=0
-        meas = scaled * self._lsb  # a new array: the returned rows outlive this cycle
-        if np.count_nonzero(np.less(u[0], self.cfg.glitch_rate, out=self._glitch)):
-            glitch = np.flatnonzero(self._glitch)
-            sign = np.where(u[2, glitch] < 0.5, -1.0, 1.0)
-            size = (0.2 + 0.8 * u[1, glitch]) * sign * self.cfg.glitch_scale
-            meas[2, glitch] += size * self.tau_limit[glitch]
-        return meas[0], meas[1], meas[2]
+        meas = np.multiply(scaled, self._lsb)  # new: the returned rows outlive this cycle
+        if np.count_nonzero(np.less(self._u0, self._rate, self._glitch)):
+            self._add_glitches(meas, u)
+        return meas[0], meas[1], meas[2]  # indexing: 2.5x faster than unpacking
+
+    def read_state(
+        self,
+        qpos: np.ndarray,
+        qvel: np.ndarray,
+        force: np.ndarray,
+        idx: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Like `read`, of ``qpos[idx[0]]``, ``qvel[idx[1]]``, ``force[idx[2]]`` (MjData's
+        arrays, ``idx`` (3, n) int64 addresses): the control cycle's one call."""
+        if self._sense is None:
+            true_q, true_qd, true_tau = self._true_rows
+            qpos.take(idx[0], out=true_q, mode="clip")  # mode="clip": no index buffering
+            qvel.take(idx[1], out=true_qd, mode="clip")
+            force.take(idx[2], out=true_tau, mode="clip")
+            return self.read_true()
+        noise = self._normal(out=self._noise)
+        u = self._uniform(out=self._u)
+        meas = np.empty((3, self.n))  # new: the returned rows outlive this cycle
+        if self._sense(qpos, qvel, force, idx, self._true, noise, self._u0, self._prm, meas):
+            self._add_glitches(meas, u)
+        return meas[0], meas[1], meas[2]  # indexing: 2.5x faster than unpacking
+
+    def _add_glitches(self, meas: np.ndarray, u: np.ndarray) -> None:
+        glitch = np.flatnonzero(np.less(self._u0, self._rate, self._glitch))
+        sign = np.where(u[2, glitch] < 0.5, -1.0, 1.0)
+        size = (0.2 + 0.8 * u[1, glitch]) * sign * self.cfg.glitch_scale
+        meas[2, glitch] += size * self.tau_limit[glitch]
 
     @property
     def true(self) -> np.ndarray:

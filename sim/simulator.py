@@ -27,6 +27,9 @@ from .obstacles_retract import PathHistory
 from .sensors import SensorModel
 
 JointRef = str | int
+#: Control cycles of motion goals computed at once (0.256 s).
+GOAL_BLOCK = 32
+_NO_GOALS = np.empty((0, len(robot.JOINTS)))
 
 
 @dataclass(frozen=True)
@@ -41,6 +44,17 @@ class Sample:
     qd: np.ndarray
     tau: np.ndarray
     q_des: np.ndarray
+
+
+def _new_sample(
+    t: float, cycle: int, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, q_des: np.ndarray
+) -> Sample:
+    """`Sample(t, cycle, q, qd, tau, q_des)` at half the cost: a frozen dataclass's
+    `__init__` sets each field through `object.__setattr__`; the fields go straight into
+    the instance dict here (the same object: equal, frozen, same repr)."""
+    smp = object.__new__(Sample)
+    smp.__dict__.update(t=t, cycle=cycle, q=q, qd=qd, tau=tau, q_des=q_des)
+    return smp
 
 
 class Simulator:
@@ -68,7 +82,13 @@ class Simulator:
         # MjData's arrays are fixed views of its buffers: fetched once, not every cycle.
         self._qpos, self._qvel = self.data.qpos, self.data.qvel
         self._ctrl, self._force = self.data.ctrl, self.data.actuator_force
-        self._true_rows = tuple(self._sensors.true)
+        # The joints' actuators are a contiguous block (built in JOINTS order): writing a
+        # view of it is a plain copy, not a fancy-indexed one, each cycle.
+        a0, n = int(self._act[0]), len(self._act)
+        self._ctrl_j: np.ndarray | None = None
+        if np.array_equal(self._act, np.arange(a0, a0 + n)):
+            self._ctrl_j = self._ctrl[a0 : a0 + n]
+        self._idx = np.stack([self._qadr, self._dadr, self._act]).astype(np.int64)
         self._hits = HitManager(m, self.data, cfg)
         self._obstacles = ObstaclePool(m, self.data, cfg.control_dt)
         self._path = PathHistory(len(self.joints), cfg.control_dt)  # for `retract`
@@ -81,6 +101,7 @@ class Simulator:
         self._hold_q = np.zeros(len(self.joints))
         self._gain = np.ones(len(self.joints))
         self._last: Sample | None = None
+        self._goals, self._goals_c0 = _NO_GOALS, 0  # motion goals of cycles c0.. (`step`)
         self.set_motion(cfg.motion)
 
     # ------------------------------------------------------------------ clock
@@ -105,14 +126,25 @@ class Simulator:
         t0 = self._cycle * cfg.control_dt  # = self.t
         if self._hits.pending:
             self._hits.start_cycle(t0)
-        q_des = self._smoother.update(self._goal(t0))
+        if self._motion == "teleop":
+            goal = self._targets  # read, never kept: the smoother copies what it keeps
+        else:
+            k = self._cycle - self._goals_c0
+            if k >= len(self._goals):
+                self._fill_goals()
+                k = 0
+            goal = self._goals[k]
+        q_des = self._smoother.update(goal)
         if self._any_held:
             if self._path.active:
                 self._path.advance(self._hold_q)
             q_des[self._held] = self._hold_q[self._held]
             self._smoother.v[self._held] = 0.0
         self._path.record(q_des)
-        self._ctrl[self._act] = q_des
+        if self._ctrl_j is not None:
+            np.copyto(self._ctrl_j, q_des)
+        else:
+            self._ctrl[self._act] = q_des
         obstacles = self._obstacles.active
         if obstacles:
             self._obstacles.start_cycle(t0)
@@ -131,14 +163,20 @@ class Simulator:
         else:
             mujoco.mj_step(m, d, cfg.substeps)
         self._cycle += 1
-        # Gathered in place into the sensors' (3, n) buffer; mode="clip": no index buffering.
-        true_q, true_qd, true_tau = self._true_rows
-        self._qpos.take(self._qadr, out=true_q, mode="clip")
-        self._qvel.take(self._dadr, out=true_qd, mode="clip")
-        self._force.take(self._act, out=true_tau, mode="clip")
-        q, qd, tau = self._sensors.read_true()
-        self._last = Sample(self._cycle * cfg.control_dt, self._cycle, q, qd, tau, q_des.copy())
-        return self._last
+        q, qd, tau = self._sensors.read_state(self._qpos, self._qvel, self._force, self._idx)
+        self._last = smp = _new_sample(
+            self._cycle * cfg.control_dt, self._cycle, q, qd, tau, q_des.copy()
+        )
+        return smp
+
+    def _fill_goals(self) -> None:
+        """The running motion's goals for the next `GOAL_BLOCK` cycles, at once: a motion is
+        a pure function of time, and one vectorised call costs what one cycle's did (the
+        same bits as `_goal` row by row: elementwise arithmetic)."""
+        c0 = self._cycle
+        ts = np.arange(c0, c0 + GOAL_BLOCK, dtype=float) * self.cfg.control_dt
+        self._goals = _motions.MOTION_FUNCS[self._motion].block(ts - self._motion_t0)
+        self._goals_c0 = c0
 
     def run(self, duration: float) -> list[Sample]:
         """Step for ``duration`` s; the samples of every cycle."""
@@ -169,6 +207,7 @@ class Simulator:
         if name not in _motions.MOTION_FUNCS:
             raise ValueError(f"unknown motion {name!r}; motions: {', '.join(self.motions)}")
         self._motion, self._motion_t0 = name, self.t
+        self._goals, self._goals_c0 = _NO_GOALS, self._cycle
         self._smoother.reset_goal_velocity()
 
     def set_targets(self, targets: dict[str, float]) -> None:

@@ -6,9 +6,12 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 
 def pytest_sessionstart(session):
-    """Compile the detector kernel (or load it from numba's cache) once, up front, so that
+    """Compile the detector and simulator kernels (or load them from numba's cache) once,
+    up front, so that
     the `jointguard serve` subprocesses of the tests load it from the cache instead of each
     compiling it within its start-up deadline."""
     from detector import _kernel
+    from sim import _kernel as sim_kernel
 
     _kernel.warm()
+    sim_kernel.warm(sim_kernel.DEFAULT)
