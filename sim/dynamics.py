@@ -350,17 +350,44 @@ class MomentumTerms:
         if correction is not None:
             beta -= correction
         if self.servo_lag:
-            dq = q - prev_q
-            if q_des is None:
-                beta -= self._kp * (0.5 * dq) - self._kv * (dq / self.dt - qd)
-            else:
-                lim = self._limit
-                end = self._kp * (q_des - q) - self._kv * qd
-                mean = self._kp * (q_des - q + 0.5 * dq) - self._kv * (dq / self.dt)
-                beta -= np.minimum(np.maximum(mean, -lim), lim) - np.minimum(
-                    np.maximum(end, -lim), lim
-                )
+            beta -= self._lag(q, prev_q, qd, q_des)
         return p, beta
+
+    def _lag(
+        self, q: np.ndarray, prev_q: np.ndarray, qd: np.ndarray, q_des: np.ndarray | None
+    ) -> np.ndarray:
+        """The servo-lag term (class docstring), `(..., 29)` arrays of consecutive cycles'
+        `q` and the previous ones' `prev_q` (one cycle or a whole run: the same bits)."""
+        dq = q - prev_q
+        if q_des is None:
+            return self._kp * (0.5 * dq) - self._kv * (dq / self.dt - qd)
+        lim = self._limit
+        end = self._kp * (q_des - q) - self._kv * qd
+        mean = self._kp * (q_des - q + 0.5 * dq) - self._kv * (dq / self.dt)
+        return np.minimum(np.maximum(mean, -lim), lim) - np.minimum(np.maximum(end, -lim), lim)
+
+    def run(
+        self, q: np.ndarray, qd: np.ndarray, beta_end: np.ndarray, q_des: np.ndarray | None
+    ) -> np.ndarray:
+        """`β` of a whole run, `(T, 29)`, from a fresh state: what `step` gives cycle by
+        cycle (stance None) from the model's end-of-cycle `beta_end` (`DynamicsModel.terms`)
+        and the joints' `q`, `qd`, `q_des` `(T, 29)`, as whole-array operations."""
+        if self.stance is not None:
+            raise ValueError("run() is for a pelvis-rooted model (stance None)")
+        beta = beta_end.copy()
+        ok = np.isfinite(beta_end).all(axis=1) & np.isfinite(q).all(axis=1)
+        has = np.flatnonzero(ok[:-1]) + 1  # cycles whose previous cycle was kept
+        if len(has):
+            b = 0.5 * (beta_end[has] + beta_end[has - 1])
+            if self.servo_lag:
+                b -= self._lag(q[has], q[has - 1], qd[has], None if q_des is None else q_des[has])
+            beta[has] = b
+        if len(q):  # the state `step` would be left in
+            last = len(q) - 1
+            kept = bool(ok[last])
+            self._prev_beta = beta_end[last].copy() if kept else None
+            self._prev_q = q[last].copy() if kept else None
+        return beta
 
     def _stance_terms(self, q, qd, base_qpos, base_qvel, sole_wrench):
         """Joint `(p, β_end, correction)` with the stance sole as the robot's root: the base
@@ -485,6 +512,17 @@ def offline_terms(
     T = len(q)
     p = np.empty((T, dyn.n))
     beta = np.empty((T, dyn.n))
+    if stance is None:  # the model per cycle, the rest on whole arrays (a third faster)
+        for k in range(T):
+            p[k], beta[k] = dyn.terms(
+                q[k],
+                qd[k],
+                None if mounted else base_q[k],
+                None if mounted else base_v[k],
+                None if (mounted or sole is None) else sole[k],
+            )
+        q_des_arr = None if q_des is None else np.asarray(q_des, dtype=float)
+        return p, terms.run(q, qd, beta, q_des_arr)
     for k in range(T):
         p[k], beta[k] = terms.step(
             q[k],

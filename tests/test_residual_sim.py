@@ -223,3 +223,25 @@ def test_session_refuses_a_residual_mode_it_cannot_feed():
     assert arrays.has_dynamics
     with pytest.raises(InvalidInput, match="residual_threshold is required"):
         Session(AppSettings(), source=arrays).set_config({"mode": "residual"})
+
+
+@pytest.mark.parametrize("with_q_des", [True, False])
+def test_offline_terms_equal_the_streaming_terms_with_gaps(dyn, with_q_des):
+    """`offline_terms` (the model per cycle, the servo-lag and trapezoid on whole arrays)
+    gives what `MomentumTerms.step` gives cycle by cycle, across non-finite cycles too."""
+    s = Simulator(SimConfig(seed=5, motion="wave"))
+    x = _arrays(s.run(1.2))
+    x["q"][40, 3] = np.nan  # one joint's reading lost: the next cycle re-anchors
+    x["qd"][41:43] = np.inf
+    if not with_q_des:
+        del x["q_des"]
+    p, b = offline_terms(x, model=dyn)
+    terms = MomentumTerms(dyn)
+    q_des = x.get("q_des")
+    ref = [
+        terms.step(x["q"][k], x["qd"][k], q_des=None if q_des is None else q_des[k])
+        for k in range(len(x["q"]))
+    ]
+    np.testing.assert_array_equal(p, np.array([r[0] for r in ref]))
+    np.testing.assert_array_equal(b, np.array([r[1] for r in ref]))
+    assert np.isfinite(b[45:]).all() and not np.isfinite(b[40]).all()
