@@ -9,7 +9,7 @@ give the same bits; `tests/test_kernel.py` checks it. Unlike the numpy batch pat
 sorts `window × hampel_window` samples per window, each local window here is kept sorted
 while it slides (one insertion and one removal per sample) and the MAD is read off the
 sorted window as an order statistic of the two runs of deviations either side of the
-median (`_kth`, no data-dependent branches): O(window · hampel_window) work per
+median (`_med_mad`, merging the deviations outward): O(window · hampel_window) work per
 recompute, no temporary arrays, nothing proportional to history. The median of the filled
 torque counts ranks (`_median_rank`) rather than partitioning.
 
@@ -86,32 +86,31 @@ def _remove(buf, r, count, x):
 
 
 @njit(inline="always", **_opts)
-def _kth(s, r, nl, nr, med, k):
-    """The k-th smallest (from 1) |s - med| over the sorted `s[r, :nl+nr]` split as
-    `s[:nl] <= med <= s[nl:]`: each side's deviations rise away from the split, so it is
-    the least, over the ways of taking i from below and k - i from above, of the larger of
-    the two last taken. Index `nl - i` at i = 0 (and `nl - 1 + u` at u = 0) is the other
-    side's nearest sample, never above the other term: no branches."""
-    best = np.inf
-    for i in range(max(0, k - nr), min(k, nl) + 1):
-        a = abs(s[r, nl - i] - med)
-        b = abs(s[r, nl - 1 + k - i] - med)
-        v = a if a > b else b
-        best = v if v < best else best
-    return best
-
-
-@njit(inline="always", **_opts)
 def _med_mad(s, r, c):
-    """Median and scaled MAD of the sorted `s[r, :c]` (the numpy path's order statistics:
-    the MAD's two middle deviations are selected, `_kth`, not sorted)."""
+    """Median and scaled MAD of the sorted `s[r, :c]` (the numpy path's order statistics).
+    The deviations from the median rise away from it on both sides of the split
+    `s[:c//2] <= med <= s[c//2:]` (`med − x` below it, `x − med` above: `|x − med|`
+    exactly), so merging the two runs outward gives them in order: the MAD's two middle
+    deviations are its steps `lo` and `hi`, no sort, no second pass."""
     lo = (c - 1) // 2
     hi = c // 2
     med = 0.5 * (s[r, lo] + s[r, hi])
-    nl = c // 2  # s[:nl] <= s[lo] <= med <= s[hi] <= s[nl:]
-    da = _kth(s, r, nl, c - nl, med, lo + 1)
-    db = da if lo == hi else _kth(s, r, nl, c - nl, med, hi + 1)
-    return med, MAD_SCALE * (0.5 * (da + db))
+    i = c // 2 - 1
+    u = c // 2
+    v = 0.0
+    da = 0.0
+    for t in range(hi + 1):
+        dl = med - s[r, i] if i >= 0 else np.inf
+        du = s[r, u] - med if u < c else np.inf
+        if dl <= du:
+            v = dl
+            i -= 1
+        else:
+            v = du
+            u += 1
+        if t == lo:
+            da = v
+    return med, MAD_SCALE * (0.5 * (da + v))
 
 
 # Rows of the `work` array (5, m): local median, local MAD, filled torque, outlier marks,

@@ -296,3 +296,27 @@ def test_compiled_residual_recursions_equal_numpy(sig, median, seed, limit):
         got = residual_series(*args)
     for a, b in zip(got, ref, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    c=st.integers(1, 31),
+    seed=st.integers(0, 2**32 - 1),
+    step=st.sampled_from([0.0, 0.05, 1.0]),  # 0: ties everywhere
+)
+def test_the_kernels_median_and_mad_are_the_order_statistics(c, seed, step):
+    """`_med_mad` (deviations merged outward from the median) against numpy's medians."""
+    from detector import _kernel_impl
+    from detector.hampel import MAD_SCALE
+
+    rng = np.random.default_rng(seed)
+    x = rng.normal(0, 1, c)
+    if step:
+        x = np.round(x / step) * step
+    else:
+        x = np.round(x)
+    s = np.sort(x)[None, :]
+    med, mad = _kernel_impl._med_mad(s, 0, c)
+    ref = np.median(x)
+    assert med == ref
+    assert mad == MAD_SCALE * np.median(np.abs(x - ref))
