@@ -9,6 +9,8 @@ __all__ = ["check_sample"]
 
 def check_sample(name: str, x: object, shape: tuple[int, ...]) -> np.ndarray:
     """`x` as a float64 array of `shape`, or a ValueError naming the problem."""
+    if type(x) is np.ndarray and x.dtype == np.float64 and x.shape == shape:
+        return x  # the common case, once per signal and cycle: no dtype tests
     arr = np.asarray(x)
     if arr.dtype == bool or not (
         np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)

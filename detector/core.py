@@ -222,28 +222,27 @@ class Detector:
         ignored in mode "conditions".
         """
         shape = (self._n,)
-        cur = np.stack(
-            [
-                check_sample("q", q, shape),
-                check_sample("qd", qd, shape),
-                check_sample("tau", tau, shape),
-                check_sample("q_des", q_des, shape),
-            ]
-        )
+        sig = [
+            check_sample("q", q, shape),
+            check_sample("qd", qd, shape),
+            check_sample("tau", tau, shape),
+            check_sample("q_des", q_des, shape),
+        ]
         cfg, k, m = self._cfg, self._count, self._cfg.window
         res = None
         if self._obs is not None:
             mom = check_terms("momentum", momentum, shape, cfg.mode)
             bet = check_terms("beta", beta, shape, cfg.mode)
-            r, valid = self._obs.step(cur[2], mom, bet, cur[0], cur[1], cur[3])
+            r, valid = self._obs.step(sig[2], mom, bet, sig[0], sig[1], sig[3])
             rfault = ~(np.isfinite(mom) & np.isfinite(bet))
             if self._thr is None:  # never: a residual mode's config requires the threshold
                 raise RuntimeError("residual observer without a residual_threshold")
             res = (r, residual_flags(r, valid, self._thr, cfg.residual_margin), rfault)
         if self._impl is not None:
-            out = _kernel.unpack(self._run_kernel([s[None] for s in cur]), 0)
+            out = _kernel.unpack(self._run_kernel([s[None] for s in sig]), 0)
             _with_residual(out, res, cfg.mode, k >= m)
             return StepOutput(ready=k >= m, joint_ids=self._ids, **out)
+        cur = np.stack(sig)
         if k < m:
             arrays = empty_arrays(shape)
             arrays["fault"] = ~np.isfinite(cur).all(axis=0)
