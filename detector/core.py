@@ -319,8 +319,10 @@ class Detector:
         beta: object = None,
     ) -> Series:
         """`step` over the rows of `(T, n)` arrays (units as `step`), continuing the stream:
-        identical to calling `step` once per row, at the batch detector's speed with the
-        kernel. Feeding a long recording in pieces bounds the memory by the pieces'."""
+        identical to calling `step` once per row, at the batch detector's one-thread
+        speed with the kernel (a stream continues on one thread; `detect` of a whole
+        recording uses every core). Feeding a long recording in pieces bounds the memory
+        by the pieces'."""
         first = np.asarray(q)
         if first.ndim != 2:
             raise ValueError(f"q must have shape (T, {self._n}), got {first.shape}")
