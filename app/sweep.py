@@ -102,8 +102,9 @@ def make_tasks(grid: Any, paths: Sequence[str], chunk: int) -> list[Any]:
 
 def run_sweep(args: argparse.Namespace) -> int:
     """The `sweep` command; returns the exit code."""
-    from app.sweep_engine import Progress, default_workers, run_dask, run_local
+    from app.sweep_engine import Progress, run_dask, run_local
     from app.sweep_grid import MAX_CHUNK, GridError, auto_chunk, load_grid
+    from detector.segments import cores
 
     def fail(text: str) -> int:
         print(f"jointguard sweep: {text}", file=sys.stderr)
@@ -115,7 +116,7 @@ def run_sweep(args: argparse.Namespace) -> int:
         return fail(f"{e}; nothing was run")
     if args.chunk is not None and not 1 <= args.chunk <= MAX_CHUNK:
         return fail(f"--chunk must be 1..{MAX_CHUNK}, got {args.chunk}")
-    workers = args.workers if args.workers is not None else default_workers()
+    workers = args.workers if args.workers is not None else cores()
     if args.cluster is None and not 1 <= workers <= 1024:
         return fail(f"--workers must be 1..1024, got {workers}")
     paths = find_recordings(args.inputs)

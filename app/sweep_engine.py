@@ -21,21 +21,13 @@ from typing import Any, TextIO
 
 from app.sweep_task import Task, TaskResult, run_task
 
-__all__ = ["MAX_ATTEMPTS", "Progress", "default_workers", "run_dask", "run_local"]
+__all__ = ["MAX_ATTEMPTS", "Progress", "run_dask", "run_local"]
 
 log = logging.getLogger("jointguard.sweep")
 
 MAX_ATTEMPTS = 3  # runs of one task at most (a lost worker or an unexpected error)
 RETRIES = MAX_ATTEMPTS - 1
 OnDone = Callable[[TaskResult], None]
-
-
-def default_workers() -> int:
-    """The cores this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not Linux
-        return max(1, os.cpu_count() or 1)
 
 
 class Progress:

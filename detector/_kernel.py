@@ -24,6 +24,7 @@ from .config import DetectorConfig
 __all__ = [
     "FIELDS",
     "KERNELS",
+    "NO_RUN",
     "Kernel",
     "active",
     "load_kernel",
@@ -38,6 +39,10 @@ __all__ = [
 Kernel = Literal["auto", "numba", "numpy"]
 KERNELS: tuple[str, ...] = get_args(Kernel)
 ENV = "JOINTGUARD_KERNEL"
+#: A joint's `estart` (kernel state) when its last sliding cycle did not take the cached
+#: path (`_kernel_impl._window`). Defined before the kernel module is imported, which
+#: reads it from here.
+NO_RUN = 1 << 62
 
 _impl: ModuleType | None = None
 _warm_s: float | None = None
@@ -166,7 +171,7 @@ def warm() -> float | None:
                 hist, -1, 0, True, x, prm, iprm, sliding, stf, sti, cmed, cmad, 0, np.full(n, -1),
                 np.zeros((n, cfg.hampel_window)), np.full(n, -1),
                 np.zeros((n, 2 * cfg.window, 1)), np.zeros((n, 2 * cfg.window, 1)),
-                np.full(n, 1 << 62),
+                np.full(n, NO_RUN),
                 *outputs((t_len, n)),
             )  # fmt: skip
         z = np.zeros((5, 1))

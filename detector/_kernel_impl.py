@@ -38,9 +38,10 @@ from typing import Any
 import numpy as np
 from numba import njit as _numba_njit
 
+from ._kernel import NO_RUN
+
 MAD_SCALE = 1.4826022185056018
 MIN_FINITE = 3
-NO_RUN = 1 << 62  # `estart` of a joint whose last sliding cycle did not take the cached path
 
 _opts: dict[str, Any] = {"nogil": True, "error_model": "numpy"}
 
@@ -377,7 +378,7 @@ def _fz(x):
 
 
 @njit(**_opts)
-def _rows(
+def run(
     hist,
     w,
     k0,
@@ -385,7 +386,7 @@ def _rows(
     x,
     prm,
     iprm,
-    own,
+    sliding,
     stf,
     sti,
     cmed,
@@ -397,9 +398,6 @@ def _rows(
     emed,
     emad,
     estart,
-    sliding,
-    work,
-    comp,
     values,
     thresholds,
     ranges,
@@ -414,19 +412,23 @@ def _rows(
     jready,
     outliers,
 ):
-    """Cycles `k = k0 + r` for the rows `r` of `x` = (Pc, Vc, Tc, Pd), each (T, n): per
-    cycle, every joint's outputs into row `r`, then the sample pushed into the ring and
-    the centred statistics of sample `k - h` computed. (One call for all the rows: a
-    call per cycle, passing two dozen arrays, cost 12 % of a block-mode run.)
+    """Cycles `k0 .. k0+T-1`, `k = k0 + r` for the rows `r` of `x` = (Pc, Vc, Tc, Pd), each
+    (T, n), into outputs with a leading `T` axis, zeroed by the caller: per cycle, every
+    joint's outputs into row `r`, then the sample pushed into the ring and the centred
+    statistics of sample `k - h` computed. The entry point of the conditions (one
+    compilation serves streaming and batch); all the rows in one call (a call per cycle,
+    passing two dozen arrays, cost 12 % of a block-mode run). Returns the newest column.
 
     `prm` float64: dt, n_sigmas, scale ×3, floor ×3, grace_jerk, grace_scale.
     `iprm` int64: window, h, linear fill, tracking, fusion need (1-3), grace cycles G.
-    `own` (n,) bool scratch: the joints in their own grace. Returns the newest column.
     """
     n = x[0].shape[1]
     cap = hist.shape[2] // 2
     m, h, linear, tracking, need, g = iprm[0], iprm[1], iprm[2], iprm[3], iprm[4], iprm[5]
     dt = prm[0]
+    work = np.empty((5, m))  # scratch of `_window`
+    comp = np.empty((4, 1, m))
+    own = np.zeros(n, dtype=np.bool_)  # the joints in their own grace
     for r in range(x[0].shape[0]):
         k = k0 + r
         if sliding:
@@ -558,90 +560,6 @@ def _rows(
             cmad[j, centre], cmad[j, centre + cap] = ma, ma
 
         w = w_next
-    return w
-
-
-@njit(**_opts)
-def run(
-    hist,
-    w,
-    k0,
-    stale,
-    x,
-    prm,
-    iprm,
-    sliding,
-    stf,
-    sti,
-    cmed,
-    cmad,
-    fresh,
-    lastbad,
-    csort,
-    csend,
-    emed,
-    emad,
-    estart,
-    values,
-    thresholds,
-    ranges,
-    readings,
-    excess,
-    disp,
-    dvel,
-    filt,
-    conditions,
-    collision,
-    fault,
-    jready,
-    outliers,
-):
-    """Cycles `k0 .. k0+T-1` of `x` = (Pc, Vc, Tc, Pd), each (T, n) (`_rows`), into
-    outputs with a leading `T` axis, zeroed by the caller. The entry point
-    of the conditions (one compilation serves streaming and batch). Returns the newest
-    column."""
-    n = x[0].shape[1]
-    m = iprm[0]
-    work = np.empty((5, m))
-    comp = np.empty((4, 1, m))
-    own = np.zeros(n, dtype=np.bool_)
-    return _rows(
-        hist,
-        w,
-        k0,
-        stale,
-        x,
-        prm,
-        iprm,
-        own,
-        stf,
-        sti,
-        cmed,
-        cmad,
-        fresh,
-        lastbad,
-        csort,
-        csend,
-        emed,
-        emad,
-        estart,
-        sliding,
-        work,
-        comp,
-        values,
-        thresholds,
-        ranges,
-        readings,
-        excess,
-        disp,
-        dvel,
-        filt,
-        conditions,
-        collision,
-        fault,
-        jready,
-        outliers,
-    )
     return w
 
 

@@ -166,7 +166,7 @@ def _detect_kernel(
     """`detect` through the compiled kernel: a fresh stream over the whole run (so it is
     `step` by construction), the residual from `residual_series` as on the numpy path.
     Working memory beyond inputs and outputs: per thread, the stream's state and one
-    stacked chunk (`detector.segments`)."""
+    chunk's copy where a signal is not C-contiguous float64 (`detector.segments`)."""
     shape = sig[0].shape
     n_cycles = shape[0]
     m = cfg.window

@@ -23,10 +23,6 @@ from .residual import (
 from .sliding import SlidingHampel
 from .window import WindowStats, finish, window_stats
 
-#: `Detector._kestart` of no run (detector/_kernel_impl.py's NO_RUN; that module needs
-#: numba, so the value is repeated here).
-NO_RUN = 1 << 62
-
 __all__ = ["Detector", "as_joint_ids", "check_sample"]
 
 
@@ -99,7 +95,7 @@ class Detector:
         h = max(1, (hampel_window - 1) // 2)
         self._kemed = np.zeros((self._n, self._cap, h))
         self._kemad = np.zeros((self._n, self._cap, h))
-        self._kestart = np.full(self._n, NO_RUN, dtype=np.int64)
+        self._kestart = np.full(self._n, _kernel.NO_RUN, dtype=np.int64)
 
     @property
     def cfg(self) -> DetectorConfig:
@@ -359,7 +355,7 @@ class Detector:
         return arrays
 
 
-#: Rows stacked at once by `Detector.run` and the batch `detect` on the kernel path.
+#: Rows given to the kernel at once by `Detector.run` and the batch `detect`.
 CHUNK = 4096
 
 

@@ -30,11 +30,12 @@ MIN_SEGMENT = 2048
 
 
 def cores() -> int:
-    """The CPUs this process may run on."""
+    """The CPUs this process may run on (at least 1): `detect`'s threads, a sweep's
+    worker processes."""
     try:
-        return len(os.sched_getaffinity(0))
+        return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
+        return max(1, os.cpu_count() or 1)
 
 
 def lead(cfg: DetectorConfig) -> int:
@@ -55,8 +56,8 @@ def run_segments(
 ) -> tuple[np.ndarray, ...]:
     """The kernel's outputs (`_kernel.outputs`) of a fresh stream over `sig` = [q, qd,
     tau, q_des], each `(T, n)`, computed by up to `workers` threads. Working memory
-    beyond the outputs: per thread, a detector's state, one stacked chunk and
-    `lead(cfg)` rows of scratch outputs."""
+    beyond the outputs: per thread, a detector's state, a chunk's copy of non-contiguous
+    signals and `lead(cfg)` rows of scratch outputs."""
     from .core import Detector  # core imports this module's users
 
     t_len, n = sig[0].shape

@@ -13,17 +13,17 @@ the contact over its limit and put a marker in the scene.
 
 from __future__ import annotations
 
-import os
 import threading
 
 import httpx
 import numpy as np
 import playwright.sync_api as playwright_api
 import pytest
+from chromium_check import require_chromium
 from polling import wait_for
 from test_browser_view import dismiss_notifications
 
-from app.testing import CHROMIUM, ServerProcess, launch_chromium
+from app.testing import ServerProcess, launch_chromium
 from sim.obstacles import MAX_OBSTACLES
 from web.panels.obstacles import DEFAULT_POSITION, gizmo_scale
 
@@ -44,10 +44,7 @@ SCENE_NAMES = "Object.keys((window.__viserSceneTree || {getState: () => ({})}).g
 
 @pytest.fixture(scope="module")
 def server():
-    if not os.path.exists(CHROMIUM):
-        if os.environ.get("CI"):
-            pytest.fail(f"{CHROMIUM} missing: `make test` installs Debian's chromium")
-        pytest.skip("Debian chromium not installed (make chromium)")
+    require_chromium()
     srv = ServerProcess("--viser-port", "0", "--token", TOKEN)
     # The server starts while the browser launches (the `page` fixture waits for it).
     starting = threading.Thread(target=srv.start, name="server-start", daemon=True)

@@ -10,7 +10,6 @@ colour on the robot, a refused setting reverting, and `/docs` with no outside re
 
 from __future__ import annotations
 
-import os
 import re
 from urllib.parse import urlparse
 
@@ -18,10 +17,11 @@ import httpx
 import numpy as np
 import playwright.sync_api as playwright_api
 import pytest
+from chromium_check import require_chromium
 from polling import wait_for
 from test_browser_view import Scene, dismiss_notifications, shot
 
-from app.testing import CHROMIUM, ServerProcess, launch_chromium
+from app.testing import ServerProcess, launch_chromium
 from sim.robot import detector_calibration
 from web.panels.status import PANEL_GAP_PX
 
@@ -69,10 +69,7 @@ Y_TICKS = """
 
 @pytest.fixture(scope="module")
 def server():
-    if not os.path.exists(CHROMIUM):
-        if os.environ.get("CI"):
-            pytest.fail(f"{CHROMIUM} missing: `make test` installs Debian's chromium")
-        pytest.skip("Debian chromium not installed (make chromium)")
+    require_chromium()
     with ServerProcess("--fast", "--viser-port", "0") as srv:
         assert srv.view_url
         yield srv

@@ -5,16 +5,15 @@ file's hit markers; Step, Play, Pause and "Jump to hit" move the replay (checked
 
 from __future__ import annotations
 
-import os
-
 import httpx
 import playwright.sync_api as playwright_api
 import pytest
+from chromium_check import require_chromium
 from polling import wait_for
 
 from app.session import Session
 from app.settings import AppSettings
-from app.testing import CHROMIUM, ServerProcess, launch_chromium
+from app.testing import ServerProcess, launch_chromium
 from web.panels.replay import LEAD
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
@@ -33,10 +32,7 @@ def _record(d) -> str:
 
 
 def test_the_timeline_steps_plays_pauses_and_jumps_to_a_hit(tmp_path):
-    if not os.path.exists(CHROMIUM):
-        if os.environ.get("CI"):
-            pytest.fail(f"{CHROMIUM} missing: `make test` installs Debian's chromium")
-        pytest.skip("Debian chromium not installed (make chromium)")
+    require_chromium()
     path = _record(tmp_path)
     with (
         ServerProcess("--replay", path, "--paused", "--viser-port", "0") as srv,

@@ -13,7 +13,6 @@ is drawn.
 from __future__ import annotations
 
 import io
-import os
 import time
 
 import httpx
@@ -21,10 +20,11 @@ import mujoco
 import numpy as np
 import playwright.sync_api as playwright_api
 import pytest
+from chromium_check import require_chromium
 from PIL import Image
 from polling import wait_for
 
-from app.testing import CHROMIUM, ServerProcess, launch_chromium
+from app.testing import ServerProcess, launch_chromium
 from sim.robot import detector_calibration
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
@@ -39,10 +39,7 @@ QUIET = {"floor": list(detector_calibration()["floor"]), "policy": "monitor"}
 
 @pytest.fixture(scope="module")
 def server():
-    if not os.path.exists(CHROMIUM):
-        if os.environ.get("CI"):  # CI installs it: a missing browser is a failure there
-            pytest.fail(f"{CHROMIUM} missing: `make test` installs Debian's chromium")
-        pytest.skip("Debian chromium not installed (make chromium)")
+    require_chromium()
     args = ("--fast", "--viser-port", "0", "--token", TOKEN)
     with ServerProcess(*args) as srv:
         assert srv.view_url, "serve did not print the 3D view URL"

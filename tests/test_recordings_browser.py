@@ -4,14 +4,13 @@ the Stop / Start buttons stop and start recordings (checked through the API and 
 
 from __future__ import annotations
 
-import os
-
 import httpx
 import playwright.sync_api as playwright_api
 import pytest
+from chromium_check import require_chromium
 from polling import wait_for
 
-from app.testing import CHROMIUM, ServerProcess, launch_chromium
+from app.testing import ServerProcess, launch_chromium
 from recordings import read_recording
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
@@ -19,10 +18,7 @@ pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 @pytest.fixture(scope="module")
 def setup(tmp_path_factory):
-    if not os.path.exists(CHROMIUM):
-        if os.environ.get("CI"):
-            pytest.fail(f"{CHROMIUM} missing: `make test` installs Debian's chromium")
-        pytest.skip("Debian chromium not installed (make chromium)")
+    require_chromium()
     d = tmp_path_factory.mktemp("sessions")
     with ServerProcess("--fast", "--viser-port", "0", "--record", str(d)) as srv:
         with playwright_api.sync_playwright() as p:
