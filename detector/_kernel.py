@@ -11,7 +11,10 @@ Both give the same results (tests/test_kernel.py). numba is an optional dependen
 
 from __future__ import annotations
 
+import functools
 import importlib
+import math
+import mmap
 import os
 import time
 from types import ModuleType
@@ -132,14 +135,79 @@ _TRIPLES = ("values", "thresholds", "ranges", "readings", "conditions")
 _BOOLS = ("conditions", "collision", "fault", "joint_ready")
 
 
-def outputs(shape: tuple[int, ...]) -> tuple[np.ndarray, ...]:
-    """Zeroed output arrays of `run` (order `FIELDS`) for `shape` = (T, n): each field's
-    own contiguous array, (T, n, 3) or (T, n); bool, int64 (outliers) or float64."""
-    out = []
+def outputs(shape: tuple[int, ...], touch: bool = False) -> tuple[np.ndarray, ...]:
+    """Zeroed output arrays of `run` (order `FIELDS`) for `shape` = (T, n): each field
+    contiguous, (T, n, 3) or (T, n); bool, int64 (outliers) or float64.
+
+    All of them are views of one buffer: a large one gets transparent huge pages (numpy
+    asks for them from 4 MB on), whose first touch costs far less than that of 4 KiB
+    pages (a batch's outputs are about 150 bytes per joint-sample; their first touch was
+    a third of a block-mode `detect`). So a field kept alone keeps the whole buffer.
+    `touch`: fault every page in now, in order (`_touch`), rather than at the kernel's
+    first writes (threads faulting at once contend)."""
+    size, layout = _layout(tuple(shape))
+    buf = np.zeros(size, dtype=np.uint8)
+    if touch:
+        _touch(buf)
+    return tuple([np.ndarray(dims, dtype, buf, offset) for dims, dtype, offset in layout])
+
+
+def _touch(buf: np.ndarray) -> None:
+    """Fault in every page of the fresh zeroed `buf` by writing one zero per page: a
+    huge page in the 2 MiB-aligned middle where the kernel gives them (one write each),
+    4 KiB pages elsewhere. Writing the whole buffer would cost twice as much (66 MB of
+    block-mode outputs: 7.7 ms filled, 3.0 ms touched per huge page)."""
+    flat = buf.reshape(-1)
+    start = flat.ctypes.data
+    lo = min(flat.size, -start % _HUGE_PAGE) if _HUGE_PAGE else flat.size
+    hi = lo + (flat.size - lo) // _HUGE_PAGE * _HUGE_PAGE if _HUGE_PAGE else lo
+    flat[:lo:_PAGE] = 0
+    if hi > lo:
+        flat[lo:hi:_HUGE_PAGE] = 0
+    flat[hi::_PAGE] = 0
+
+
+def _huge_page() -> int:
+    """Bytes of a transparent huge page that numpy's large arrays get, 0 if none."""
+    try:
+        with open("/sys/kernel/mm/transparent_hugepage/enabled") as f:
+            mode = f.read()
+        with open("/sys/kernel/mm/transparent_hugepage/hpage_pmd_size") as f:
+            size = int(f.read())
+    except (OSError, ValueError):
+        return 0
+    if "[always]" in mode or ("[madvise]" in mode and _numpy_advises()):
+        return size
+    return 0
+
+
+def _numpy_advises() -> bool:
+    """numpy asks for huge pages for its large arrays (its default on Linux)."""
+    try:
+        from numpy._core import multiarray
+
+        return bool(multiarray._get_madvise_hugepage())
+    except (ImportError, AttributeError):
+        return False
+
+
+_PAGE = mmap.PAGESIZE
+_HUGE_PAGE = _huge_page()
+
+
+@functools.lru_cache(maxsize=8)
+def _layout(
+    shape: tuple[int, ...],
+) -> tuple[int, tuple[tuple[tuple[int, ...], np.dtype, int], ...]]:
+    """Bytes of `outputs`' buffer and each field's (shape, dtype, byte offset)."""
+    layout = []
+    size = 0
     for f in FIELDS:
-        dtype = bool if f in _BOOLS else np.int64 if f == "outliers" else np.float64
-        out.append(np.zeros((*shape, 3) if f in _TRIPLES else shape, dtype=dtype))
-    return tuple(out)
+        dtype = np.dtype(bool if f in _BOOLS else np.int64 if f == "outliers" else np.float64)
+        dims = (*shape, 3) if f in _TRIPLES else shape
+        layout.append((dims, dtype, size))
+        size += -(-math.prod(dims) * dtype.itemsize // 64) * 64  # own cache lines
+    return max(size, 1), tuple(layout)
 
 
 def unpack(arrays: tuple[np.ndarray, ...], row: int | None = None) -> dict[str, np.ndarray]:

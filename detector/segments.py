@@ -61,7 +61,10 @@ def run_segments(
     from .core import Detector  # core imports this module's users
 
     t_len, n = sig[0].shape
-    arrays = _kernel.outputs((t_len, n))
+    # Every page faulted in at once, in order, before any kernel writes: the kernel's
+    # interleaved first writes to 13 fields fault far more slowly, and faults from two
+    # threads at once contend (a block-mode run on two threads was slower than on one).
+    arrays = _kernel.outputs((t_len, n), touch=True)
     pre = lead(cfg)
     parts = max(1, min(workers, t_len // max(MIN_SEGMENT, pre)))  # each starts >= pre
     bounds = [t_len * i // parts for i in range(parts + 1)]
@@ -74,12 +77,6 @@ def run_segments(
             det._run_chunks([s[a - pre : a] for s in sig], _kernel.outputs((pre, n)))
         det._run_chunks([s[a:b] for s in sig], tuple(arr[a:b] for arr in arrays))
 
-    # The outputs' first touch, in order, before any kernel writes: the kernel's
-    # interleaved first writes to 13 fresh arrays fault far more slowly (block mode, one
-    # thread: 66 ms for 2 min of 29 joints, 47 ms with this), and faults from two threads
-    # at once contend (4.8 M/s on two threads against 7.2 on one, without this).
-    for arr in arrays:
-        arr.fill(0)
     if parts == 1:
         segment(0)
     else:

@@ -158,14 +158,23 @@ def test_detect_in_chunks_equals_one_chunk(monkeypatch):
 
 
 @pytest.mark.parametrize(
-    "change", [{"window": 7}, {"window": 30}, {"hampel_window": 3}, {"update": "block"}]
+    "start, change",
+    [
+        ("sliding", {"window": 7}),
+        ("sliding", {"window": 30}),
+        ("sliding", {"hampel_window": 3}),
+        ("sliding", {"update": "block"}),
+        # A block update keeps the centred statistics of its windows' interiors only.
+        ("block", {"update": "sliding"}),
+        ("block", {"window": 9}),
+    ],
 )
-def test_kernel_equals_numpy_across_a_reconfigure(change):
+def test_kernel_equals_numpy_across_a_reconfigure(start, change):
     rng = np.random.default_rng(5)
     sig = rng.normal(0, 1, (4, 160, 3)).cumsum(axis=1)
     sig[2][rng.random((160, 3)) < 0.05] += 5.0
     sig[0][rng.random((160, 3)) < 0.02] = np.nan  # the kept samples hold some
-    cfg = DetectorConfig(update="sliding", window=12, hampel_window=5)
+    cfg = DetectorConfig(update=start, window=12, hampel_window=5)
     runs = []
     for impl in ("numpy", "numba"):
         with kernel(impl):
