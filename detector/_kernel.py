@@ -239,7 +239,7 @@ def warm() -> float | None:
                 hist, -1, 0, True, x, prm, iprm, sliding, stf, sti, cmed, cmad, 0, np.full(n, -1),
                 np.zeros((n, cfg.hampel_window)), np.full(n, -1),
                 np.zeros((n, 2 * cfg.window, 1)), np.zeros((n, 2 * cfg.window, 1)),
-                np.full(n, NO_RUN),
+                np.full(n, NO_RUN), np.zeros((2 * n, 2 * cfg.window)),
                 *outputs((t_len, n)),
             )  # fmt: skip
         z = np.zeros((5, 1))

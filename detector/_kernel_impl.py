@@ -14,7 +14,8 @@ nothing proportional to history. These small sorted-window operations are writte
 min/max formulas without data-dependent branches: on random torques every branch of an
 insertion or a merge mispredicts half the time (branchless: a block run 22 % and a sliding
 one 18 % less time). The median of the filled torque counts ranks (`_median_rank`) rather
-than partitioning.
+than partitioning; a sliding window's keeps it sorted, replacing only the entries that
+changed since the cycle before (`_slid_median`, `_replace`).
 
 State (the streaming detector's, so a batch run continues a stream exactly; also
   cmed, cmad (n, 2·cap) centred local statistics by ring column, `fresh` the first sample
@@ -22,7 +23,9 @@ State (the streaming detector's, so a batch run continues a stream exactly; also
   (n, ≥ hampel_window) each joint's sorted torque neighbourhood of the newest centred
   sample and csend (n,) the sample it ends at (-1: none), emed, emad (n, cap, h) the
   sliding windows' right-end statistics by first column and length, estart (n,) the first
-  cycle of the joint's run of cached sliding windows (`_cached_stats`)):
+  cycle of the joint's run of cached sliding windows (`_cached_stats`), fwin (2n, ≥ m)
+  rows 2j and 2j+1: joint j's last sliding window's filled torque sorted and in sample
+  order (`_slid_median`)):
   hist  (4, n, 2·cap) ring of past samples Pc, Vc, Tc, Pd, stored twice over (column c and
         c + cap) so any run of samples is one slice; `w` is the newest sample's column.
   stf   (n, 8) held window results: T1, T2, T3, ranges ×3, median(T̂), newest T̂.
@@ -90,14 +93,35 @@ def _remove(buf, r, count, x):
 
 
 @njit(inline="always", **_opts)
+def _replace(buf, r, count, old, x):
+    """Replace one entry equal to `old` by `x` in the sorted `buf[r, :count]`, in one
+    pass: with T the entries without `old` (entry i: old[i] if below `old`, else
+    old[i+1]), entry i becomes max(T[i-1], min(T[i], x)) (no data-dependent branch)."""
+    below = -np.inf
+    s = buf[r, 0]
+    for i in range(count - 1):
+        nxt = buf[r, i + 1]
+        t = s if s < old else nxt
+        buf[r, i] = max(below, min(t, x))
+        below = t
+        s = nxt
+    buf[r, count - 1] = max(below, x)
+
+
+@njit(inline="always", **_opts)
 def _kth_deviation(s, r, c, na, med, t):
     """The t-th smallest (1-based) |x − med| of the sorted `s[r, :c]` split at `na`."""
+    i0 = max(0, t - (c - na))
+    i1 = min(t, na)
     best = np.inf
-    for i in range(max(0, t - (c - na)), min(t, na) + 1):
-        j = t - i
-        ai = med - s[r, na - i] if i > 0 else -np.inf
-        bj = s[r, na + j - 1] - med if j > 0 else -np.inf
-        best = min(best, max(ai, bj))
+    if i0 == 0:  # all t from above the median
+        best = s[r, na + t - 1] - med
+        i0 = 1
+    if i1 == t:  # all t from below
+        best = min(best, med - s[r, na - t])
+        i1 = t - 1
+    for i in range(i0, i1 + 1):
+        best = min(best, max(med - s[r, na - i], s[r, na + t - i - 1] - med))
     return best
 
 
@@ -193,7 +217,7 @@ def _finite_row(x, r, j):
 @njit(inline="always", **_opts)
 def _window(
     hist, j, a, m, h, prm, linear, tracking, work, comp, stf, sti, finite, cached, cmed, cmad,
-    sliding, k, emed, emad, estart,
+    sliding, k, emed, emad, estart, fwin,
 ):  # fmt: skip
     """Window results of joint `j` from its `m` samples `hist[:, j, a : a+m]` (oldest
     first) into `stf[j]`, `sti[j]`. Non-finite samples take no part (spec §6): unless
@@ -211,12 +235,15 @@ def _window(
             # The left ends' windows were stored at cycles k - m + h + 1 .. k - m + 2h.
             reuse = estart[j] <= k - m + h + 1
             _cached_stats(hist, j, a, m, h, cmed, cmad, work, emed, emad, reuse, True)
-        _finish(hist, j, a, m, prm, linear, tracking, work, stf, sti, j)
+            _finish(hist, j, a, m, prm, linear, tracking, work, stf, sti, j, False)
+            stf[j, 6] = _slid_median(work, m, fwin, j, estart[j] < k)
+            return
+        _finish(hist, j, a, m, prm, linear, tracking, work, stf, sti, j, True)
         return
     estart[j] = NO_RUN
     if finite:
         _local_stats(hist, j, a, m, h, work)
-        _finish(hist, j, a, m, prm, linear, tracking, work, stf, sti, j)
+        _finish(hist, j, a, m, prm, linear, tracking, work, stf, sti, j, True)
         return
     c = 0
     for i in range(m):
@@ -231,7 +258,7 @@ def _window(
         sti[j, 1] = 0
         return
     _local_stats(comp, 0, 0, c, h, work)
-    _finish(comp, 0, 0, c, prm, linear, tracking, work, stf, sti, j)
+    _finish(comp, 0, 0, c, prm, linear, tracking, work, stf, sti, j, True)
 
 
 @njit(**_opts)
@@ -306,7 +333,30 @@ def _median_rank(buf, r, c, scratch, sr):
 
 
 @njit(inline="always", **_opts)
-def _finish(src, js, a, c, prm, linear, tracking, work, stf, sti, j):
+def _slid_median(work, m, fwin, j, cont):
+    """Median of the filled torque `work[FILL, :m]` of a sliding window, from the sorted
+    filled window of the cycle before (row `2j` of `fwin`; row `2j + 1`: that window in
+    sample order), where `cont` (the previous cycle took the cached sliding path): only
+    the dropped sample, the new one and the fills that changed (near the window's ends
+    and outliers) are removed and inserted. Otherwise sorted anew."""
+    rs, rp = 2 * j, 2 * j + 1
+    if cont:
+        _replace(fwin, rs, m, fwin[rp, 0], work[FILL, m - 1])
+        for i in range(m - 1):
+            f = work[FILL, i]
+            old = fwin[rp, i + 1]
+            if f != old:
+                _replace(fwin, rs, m, old, f)
+    else:
+        for i in range(m):
+            _insert(fwin, rs, i, work[FILL, i])
+    for i in range(m):
+        fwin[rp, i] = work[FILL, i]
+    return 0.5 * (fwin[rs, (m - 1) // 2] + fwin[rs, m // 2])
+
+
+@njit(inline="always", **_opts)
+def _finish(src, js, a, c, prm, linear, tracking, work, stf, sti, j, median):
     """The rest of `_window` for `c` finite samples `src[:, js, a : a+c]` whose local
     median and MAD are in `work`: outliers, the filled torque, requirements, ranges."""
     dt, n_sigmas = prm[0], prm[1]
@@ -370,7 +420,8 @@ def _finish(src, js, a, c, prm, linear, tracking, work, stf, sti, j):
         f_hi = f if f > f_hi else f_hi
     stf[j, 0], stf[j, 1], stf[j, 2] = t1, t2, t3 / dt
     stf[j, 3], stf[j, 4], stf[j, 5] = p_hi - p_lo, v_hi - v_lo, f_hi - f_lo
-    stf[j, 6] = _median_rank(work, FILL, c, work, SORT)
+    if median:
+        stf[j, 6] = _median_rank(work, FILL, c, work, SORT)
     stf[j, 7] = work[FILL, c - 1]
     sti[j, 0] = outl
     sti[j, 1] = 1
@@ -402,6 +453,7 @@ def run(
     emed,
     emad,
     estart,
+    fwin,
     values,
     thresholds,
     ranges,
@@ -493,6 +545,7 @@ def run(
                         emed,
                         emad,
                         estart,
+                        fwin,
                     )
                 pos, vel, tau, des = x[0][r, j], x[1][r, j], x[2][r, j], x[3][r, j]
                 ppos, pvel, ptau, pdes = hist[0, j, w], hist[1, j, w], hist[2, j, w], hist[3, j, w]
@@ -558,8 +611,7 @@ def run(
                 csend[j] = -1
                 continue
             if csend[j] == k - 1:
-                _remove(csort, j, ws, hist[2, j, a - 1])
-                _insert(csort, j, ws - 1, hist[2, j, a + 2 * h])
+                _replace(csort, j, ws, hist[2, j, a - 1], hist[2, j, a + 2 * h])
             else:
                 for i in range(ws):
                     _insert(csort, j, i, hist[2, j, a + i])

@@ -96,6 +96,8 @@ class Detector:
         self._kemed = np.zeros((self._n, self._cap, h))
         self._kemad = np.zeros((self._n, self._cap, h))
         self._kestart = np.full(self._n, _kernel.NO_RUN, dtype=np.int64)
+        # Per joint: the sorted filled torque of the last sliding window, and that window.
+        self._kfwin = np.zeros((2 * self._n, self._cap))
 
     @property
     def cfg(self) -> DetectorConfig:
@@ -297,7 +299,8 @@ class Detector:
         self._w = self._impl.run(
             self._hist, self._w, k0, self._stale, x, prm, iprm, sliding,
             self._kstf, self._ksti, self._kcmed, self._kcmad, self._kfresh, self._klastbad,
-            self._kcsort, self._kcsend, self._kemed, self._kemad, self._kestart, *arrays,
+            self._kcsort, self._kcsend, self._kemed, self._kemad, self._kestart, self._kfwin,
+            *arrays,
         )  # fmt: skip
         self._count += x[0].shape[0]
         if self._count > m:
