@@ -186,7 +186,7 @@ def _numpy_advises() -> bool:
     try:
         from numpy._core import multiarray
 
-        return bool(multiarray._get_madvise_hugepage())
+        return bool(multiarray._get_madvise_hugepage())  # type: ignore[attr-defined]
     except (ImportError, AttributeError):
         return False
 
