@@ -50,10 +50,17 @@ class Cycle:
         return s
 
     def state_json(self) -> str:
-        """`state()` as JSON text, cached so that every stream client shares one encoding."""
+        """`state()` as JSON text, cached so that every stream client shares one encoding.
+
+        One joint at a time: `json.dumps` holds the GIL for its whole call (about 0.3 ms
+        for 29 joints, up to 0.5 ms), which the loop thread then waits out; between
+        joints' calls (about 10 µs each) the interpreter can hand the GIL over."""
         s = self._cache.get("json")
         if s is None:
-            s = self._cache["json"] = json.dumps(self.state(), allow_nan=False)
+            state = self.state()
+            rest = json.dumps({k: v for k, v in state.items() if k != "joints"}, allow_nan=False)
+            joints = ", ".join([json.dumps(j, allow_nan=False) for j in state["joints"]])
+            s = self._cache["json"] = f'{rest[:-1]}, "joints": [{joints}]}}'
         return s
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import json
 import types
 
 import numpy as np
@@ -258,3 +259,28 @@ def test_cli_help_lists_the_options(capsys):
     for opt in ("--host", "--port", "--viser-port", "--config", "--seed", "--headless", "--fast"):
         assert opt in out
     assert "--token" in out and "--policy" in out
+
+
+def test_state_json_encodes_joint_by_joint_the_same_object():
+    from app.cycle import Cycle
+    from app.sources import SourceCycle
+    from detector import Detector
+
+    n = 4
+    rng = np.random.default_rng(3)
+    det = Detector(n_joints=n)
+    for _ in range(25):
+        row = rng.normal(0, 0.1, (4, n))
+        out = det.step(*row)
+    q = row[0].copy()
+    q[1] = np.nan  # a non-finite reading is null in the JSON
+    joints = [JointSpec(i + 1, f"j{i}", f"link{i}", "H54", -1.0, 1.0, 2.0) for i in range(n)]
+    c = Cycle(
+        index=25, t=0.2, sample=SourceCycle(0.2, q, *row[1:]), out=out,
+        planned=np.zeros(n, bool), held=np.array([True, False, False, False]),
+        stop_latched=False, policy="hold", source="test", joints=joints,
+    )  # fmt: skip
+    text = c.state_json()
+    assert json.loads(text) == c.state()
+    assert json.loads(text)["joints"][1]["position"] is None
+    assert [j["name"] for j in json.loads(text)["joints"]] == ["j0", "j1", "j2", "j3"]
