@@ -14,7 +14,6 @@ from __future__ import annotations
 import functools
 import importlib
 import math
-import mmap
 import os
 import time
 from types import ModuleType
@@ -143,56 +142,13 @@ def outputs(shape: tuple[int, ...], touch: bool = False) -> tuple[np.ndarray, ..
     asks for them from 4 MB on), whose first touch costs far less than that of 4 KiB
     pages (a batch's outputs are about 150 bytes per joint-sample; their first touch was
     a third of a block-mode `detect`). So a field kept alone keeps the whole buffer.
-    `touch`: fault every page in now, in order (`_touch`), rather than at the kernel's
-    first writes (threads faulting at once contend)."""
+    `touch`: write the buffer once now, in order, so that its pages are faulted in here
+    rather than at the kernel's first writes (threads faulting at once contend)."""
     size, layout = _layout(tuple(shape))
     buf = np.zeros(size, dtype=np.uint8)
     if touch:
-        _touch(buf)
+        buf.fill(0)
     return tuple([np.ndarray(dims, dtype, buf, offset) for dims, dtype, offset in layout])
-
-
-def _touch(buf: np.ndarray) -> None:
-    """Fault in every page of the fresh zeroed `buf` by writing one zero per page: a
-    huge page in the 2 MiB-aligned middle where the kernel gives them (one write each),
-    4 KiB pages elsewhere. Writing the whole buffer would cost twice as much (66 MB of
-    block-mode outputs: 7.7 ms filled, 3.0 ms touched per huge page)."""
-    flat = buf.reshape(-1)
-    start = flat.ctypes.data
-    lo = min(flat.size, -start % _HUGE_PAGE) if _HUGE_PAGE else flat.size
-    hi = lo + (flat.size - lo) // _HUGE_PAGE * _HUGE_PAGE if _HUGE_PAGE else lo
-    flat[:lo:_PAGE] = 0
-    if hi > lo:
-        flat[lo:hi:_HUGE_PAGE] = 0
-    flat[hi::_PAGE] = 0
-
-
-def _huge_page() -> int:
-    """Bytes of a transparent huge page that numpy's large arrays get, 0 if none."""
-    try:
-        with open("/sys/kernel/mm/transparent_hugepage/enabled") as f:
-            mode = f.read()
-        with open("/sys/kernel/mm/transparent_hugepage/hpage_pmd_size") as f:
-            size = int(f.read())
-    except (OSError, ValueError):
-        return 0
-    if "[always]" in mode or ("[madvise]" in mode and _numpy_advises()):
-        return size
-    return 0
-
-
-def _numpy_advises() -> bool:
-    """numpy asks for huge pages for its large arrays (its default on Linux)."""
-    try:
-        from numpy._core import multiarray
-
-        return bool(multiarray._get_madvise_hugepage())  # type: ignore[attr-defined]
-    except (ImportError, AttributeError):
-        return False
-
-
-_PAGE = mmap.PAGESIZE
-_HUGE_PAGE = _huge_page()
 
 
 @functools.lru_cache(maxsize=8)

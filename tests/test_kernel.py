@@ -329,3 +329,22 @@ def test_the_kernels_median_and_mad_are_the_order_statistics(c, seed, step):
     ref = np.median(x)
     assert med == ref
     assert mad == MAD_SCALE * np.median(np.abs(x - ref))
+
+
+@pytest.mark.parametrize("touch", [False, True])
+@pytest.mark.parametrize("shape", [(0, 29), (1, 3), (15000, 29)])
+def test_outputs_are_zeroed_separate_fields_of_one_buffer(touch, shape):
+    arrays = _kernel.outputs(shape, touch=touch)
+    assert len(arrays) == len(_kernel.FIELDS)
+    for f, a in zip(_kernel.FIELDS, arrays, strict=True):
+        want = (
+            (*shape, 3)
+            if f in ("values", "thresholds", "ranges", "readings", "conditions")
+            else shape
+        )
+        assert a.shape == want and a.flags.c_contiguous and a.flags.writeable, f
+        assert not a.any(), f  # zeroed, touched or not
+    for i, a in enumerate(arrays):  # no two fields share a byte
+        a[...] = 1
+        assert all(not b.any() for b in arrays[i + 1 :])
+    assert {a.dtype for a in arrays} == {np.dtype(bool), np.dtype(np.int64), np.dtype(np.float64)}
