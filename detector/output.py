@@ -51,7 +51,11 @@ class StepOutput:
 
 @dataclass(frozen=True)
 class Series:
-    """A whole run: every field of `StepOutput` with a leading cycle axis `T`."""
+    """A whole run: every field of `StepOutput` with a leading cycle axis `T`.
+
+    From the compiled kernel the conditions' fields (all but `ready`, `joint_ids` and the
+    residual's two) are views of one buffer, about 150 bytes per joint-sample: keeping one
+    of them keeps them all; `.copy()` it to free the rest."""
 
     ready: np.ndarray  # (T,) bool
     values: np.ndarray  # (T, n, 3)
