@@ -119,7 +119,7 @@ def flags_of(path: Path, a: dict, cfg: DetectorConfig, p, beta) -> np.ndarray:
     tmp = fp.with_suffix(f".tmp{id(cfg)}.npy")
     np.save(tmp, np.packbits(s.collision, axis=1))
     tmp.replace(fp)
-    return s.collision
+    return s.collision.copy()  # alone: the Series' other fields share its buffer
 
 
 def _residual_part(cfg: DetectorConfig) -> DetectorConfig:
