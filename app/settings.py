@@ -61,7 +61,7 @@ class AppSettings:
     hold_time: float = 1.0  # s a chain stays held after its last unplanned flag (policy hold)
     match_window: float = 1.0  # s after a hit's first contact in which an event is matched to it
     stream_queue: int = 16  # cycles buffered per stream client (0.13 s at 125 Hz), then oldest go
-    stream_clients: int = 32  # WebSocket stream clients at once (more are refused, code 1013)
+    stream_clients: int = 32  # WebSocket stream clients at once (more are refused: HTTP 503)
     health_window: int = 1000  # cycles in the rolling loop-health statistics
     allow_hosts: tuple[str, ...] = ()  # Host names accepted besides loopback (and `host`)
     record: bool = False  # record from the start (--record); start/stop also via the API

@@ -319,12 +319,17 @@ def test_stream_every_n(server):
     assert all(c % 7 == 0 for c in cycles) and cycles == sorted(set(cycles))
 
 
-def test_stream_rejects_a_bad_every(server):
-    from websockets.exceptions import ConnectionClosed, InvalidStatus
+@pytest.mark.parametrize("every", ["0", "-1", "abc", "100001", "1e3", ""])
+def test_stream_rejects_a_bad_every_naming_it(server, every):
+    from websockets.exceptions import InvalidStatus
 
-    with pytest.raises((InvalidStatus, ConnectionClosed)):
-        with ws_connect_sync(_ws_url(server, every=0), open_timeout=10) as ws:
-            ws.recv(timeout=10)
+    url = server.url.replace("http://", "ws://") + f"/api/stream?every={every}"
+    with pytest.raises(InvalidStatus) as e:
+        ws_connect_sync(url, open_timeout=10).close()
+    # Not a bare 403, which reads like an Origin refusal: a 422 that names the parameter.
+    assert e.value.response.status_code == 422
+    detail = json.loads(e.value.response.body)["detail"]
+    assert detail[0]["loc"] == ["query", "every"] and "1 to 100000" in detail[0]["msg"]
 
 
 def test_two_stream_clients_at_once(server):

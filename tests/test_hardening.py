@@ -315,7 +315,7 @@ def test_the_3d_view_refuses_sockets_from_foreign_pages():
 
 
 def test_stream_clients_are_capped():
-    from websockets.exceptions import ConnectionClosed, InvalidStatus
+    from websockets.exceptions import InvalidStatus
     from websockets.sync.client import connect
 
     with ServerProcess("--headless", "--fast", env={}) as srv:
@@ -323,9 +323,10 @@ def test_stream_clients_are_capped():
         cap = 32
         clients = [connect(url, open_timeout=20) for _ in range(cap)]
         try:
-            with pytest.raises((InvalidStatus, ConnectionClosed)):
-                extra = connect(url, open_timeout=20)
-                extra.recv(timeout=10)
+            with pytest.raises(InvalidStatus) as e:
+                connect(url, open_timeout=20).close()
+            assert e.value.response.status_code == 503  # try again later, saying why
+            assert "stream clients" in json.loads(e.value.response.body)["detail"]
             clients.pop().close()
             wait_for(
                 lambda: httpx.get(srv.url + "/api/health").json()["stream_clients"] < cap,

@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-from typing import Annotated
+import json
 
-from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect
+from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+from fastapi.responses import JSONResponse
 
 from app.api.deps import SessionDep
 from app.errors import Busy
@@ -28,17 +29,42 @@ async def _watch_client(ws: WebSocket, q: ClientQueue) -> None:
         q.close()
 
 
-@router.websocket("/stream")
-async def stream(
-    ws: WebSocket,
-    session: SessionDep,
-    every: Annotated[int, Query(ge=1, le=100000)] = 1,
-) -> None:
+#: Largest `every` (cycles between two messages).
+MAX_EVERY = 100_000
+
+
+def _every(raw: str) -> int | None:
+    """`every` as a whole number in 1..MAX_EVERY, else None."""
+    text = raw.strip()
+    if not text.isdigit() or len(text) > 6:
+        return None
+    n = int(text)
+    return n if 1 <= n <= MAX_EVERY else None
+
+
+async def _deny(ws: WebSocket, status: int, detail: object, code: int) -> None:
+    """Refuse the handshake with an HTTP `status` and `{"detail": ...}` where the server
+    can send one (uvicorn: the ASGI denial-response extension), else close with `code`.
+    Closing before accepting alone reads as a bare 403, like an Origin refusal."""
     try:
-        q = session.stream.subscribe(every)
+        await ws.send_denial_response(JSONResponse({"detail": detail}, status_code=status))
+    except RuntimeError:  # the server has no denial responses
+        await ws.close(code=code, reason=json.dumps(detail)[:120])
+
+
+@router.websocket("/stream")
+async def stream(ws: WebSocket, session: SessionDep, every: str = "1") -> None:
+    n = _every(every)
+    if n is None:
+        msg = f"every must be a whole number from 1 to {MAX_EVERY}"
+        detail = [{"loc": ["query", "every"], "msg": msg, "type": "value_error"}]
+        await _deny(ws, 422, detail, code=1008)
+        return
+    try:
+        q = session.stream.subscribe(n)
     except Busy as e:
-        # 1013 "try again later", before accepting: a refused client costs nothing.
-        await ws.close(code=1013, reason=str(e)[:120])
+        # Before accepting: a refused client costs nothing. 503 / 1013 "try again later".
+        await _deny(ws, 503, str(e)[:120], code=1013)
         return
     await ws.accept()
     watcher = asyncio.create_task(_watch_client(ws, q))
