@@ -689,7 +689,7 @@ class Session:
         pace = getattr(self._source, "pace", None)
         fast = self.settings.fast
         if not fast:
-            _raise_priority(dt)
+            _raise_priority()
         deadline = time.monotonic()
         while not self._stop.is_set():
             start = time.monotonic()
@@ -807,24 +807,21 @@ class Session:
         return True
 
 
-#: Control periods below this (s; above 250 Hz, `serve --rate`) ask for real-time scheduling.
-REALTIME_BELOW = 0.004
-
-
-def _raise_priority(dt: float) -> None:
-    """Give the real-time loop thread a better nice value than the process's other
-    threads and than browsers on the same machine, where the OS allows it (root or
-    CAP_SYS_NICE); otherwise it runs as it is. Not in --fast mode, which never sleeps.
-    For periods under `REALTIME_BELOW` a nice value cannot bound the wake-up latency on a
-    loaded machine: the thread asks for SCHED_FIFO (priority 10; the kernel's RT throttling
-    still leaves other tasks 5 % of each second), falling back to the nice value."""
+def _raise_priority() -> None:
+    """Put the real-time loop thread ahead of the process's other threads and of browsers
+    on the same machine, where the OS allows it (root or CAP_SYS_NICE); otherwise it runs
+    as it is. Not in --fast mode, which never sleeps. The thread asks for SCHED_FIFO
+    (priority 10; the kernel's RT throttling still leaves other tasks 5 % of each second),
+    falling back to nice −10: with a nice value alone, a browser rendering the 3D view in
+    software on the same two cores pushed the 125 Hz loop to 121-122 Hz and a compute p99
+    of 6 ms (154-173 overruns a minute); SCHED_FIFO held 124.1-124.6 Hz, p99 1.8-2.2 ms
+    (55-84), one-minute runs of `python -m bench.monitor --browsers 1 --ws 0`."""
     tid = threading.get_native_id()
-    if dt < REALTIME_BELOW:
-        try:
-            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(10))
-            return
-        except (OSError, AttributeError):
-            pass
+    try:
+        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(10))
+        return
+    except (OSError, AttributeError):
+        pass
     try:
         os.setpriority(os.PRIO_PROCESS, tid, -10)
     except (OSError, AttributeError):
