@@ -89,8 +89,13 @@ def hit_spec(link: Any, **kwargs: Any) -> HitSpec:
 def check_hit(spec: HitSpec, links: Sequence[str], now: float) -> None:
     """What a `HitSpec` cannot check itself: the link exists, `at` is not past or too far."""
     if spec.link not in links:
+        # Every known link would not fit in an error (it is cut at 200 characters): point
+        # to where they are listed, with a few first ones.
+        first = ", ".join(links[:4])
         raise InvalidInput(
-            "link", f"unknown link {short(spec.link)}; known links: {', '.join(links)}"
+            "link",
+            f"unknown link {short(spec.link)}; the robot's {len(links)} links are listed by "
+            f"GET /api/robot (e.g. {first}, ...)",
         )
     if spec.at is not None:
         if spec.at < now:
@@ -114,7 +119,9 @@ def check_targets(joints: Sequence[JointSpec], targets: Any) -> dict[str, float]
     for name, value in targets.items():
         j = by_name.get(name)
         if j is None:
-            raise InvalidInput(f"targets.{short(name, 40)}", "unknown joint")
+            # The name as sent (cut short), like a known joint's: no repr() quotes.
+            shown = str(name) if len(str(name)) <= 40 else str(name)[:37] + "..."
+            raise InvalidInput(f"targets.{shown}", "unknown joint (GET /api/robot lists them)")
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise InvalidInput(f"targets.{name}", f"must be a number, got {type(value).__name__}")
         v = float(value)

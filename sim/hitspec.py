@@ -31,6 +31,8 @@ DEFAULT_INTENSITY: Intensity = "medium"
 #: 2.4 N·s), far below what would blow the physics up.
 MAX_HIT_SPEED = 50.0
 MAX_HIT_IMPULSE = 50.0
+#: Smallest mallet speed (m/s) and impulse (N·s) a hit may ask for.
+MIN_HIT_SPEED = MIN_HIT_IMPULSE = 1e-3
 #: |coordinate| of a hit point, m: the robot stands within a few metres of the origin.
 MAX_COORDINATE = 100.0
 
@@ -91,9 +93,10 @@ class HitSpec:
         if self.mode not in HIT_MODES:
             raise ValueError(f"mode: must be one of {', '.join(HIT_MODES)}")
         if self.speed is not None:
-            set_(self, "speed", _finite("speed", self.speed, 1e-3, MAX_HIT_SPEED))
+            set_(self, "speed", _finite("speed", self.speed, MIN_HIT_SPEED, MAX_HIT_SPEED))
         if self.impulse is not None:
-            set_(self, "impulse", _finite("impulse", self.impulse, 1e-3, MAX_HIT_IMPULSE))
+            impulse = _finite("impulse", self.impulse, MIN_HIT_IMPULSE, MAX_HIT_IMPULSE)
+            set_(self, "impulse", impulse)
         if self.speed is not None and self.impulse is not None:
             raise ValueError("speed: give either speed or impulse, not both")
         if self.speed is not None and self.mode == "pulse":

@@ -168,6 +168,24 @@ def test_bad_hits_are_refused_naming_the_field(api, body, field):
     assert api.get("/api/health").json()["status"] == "ok"
 
 
+def test_refusals_say_what_is_wrong_where(api):
+    """Error details a script (or a person) can act on: the range that applies, the field
+    as sent, where broken JSON broke, a pointer to the known links."""
+    r = api.post("/api/hits", json={"link": WRIST, "speed": -3})
+    assert r.status_code == 422 and "0.001" in r.text  # the real bound, not "> 0"
+    r = api.post("/api/hits", json={"link": "nose_link"})
+    assert r.status_code == 422 and "GET /api/robot" in r.json()["detail"][0]["msg"]
+    r = api.post("/api/motion", json={"targets": {"nojoint": 0.1}})
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"] == ["body", "targets", "nojoint"]
+    json_type = {"content-type": "application/json"}
+    r = api.post("/api/hits", content=b'{"link": "r_arm_wr_p_link", ', headers=json_type)
+    assert r.status_code == 422
+    (err,) = r.json()["detail"]
+    assert err["loc"] == ["body"] and "at character" in err["msg"], err
+    assert api.get("/api/health").json()["status"] == "ok"
+
+
 def test_planned_contact_is_reported_and_not_held(api):
     t_decl = session_t(api)
     r = api.post("/api/planned", json={"joints": list(range(1, 30)), "duration": 8.0})

@@ -66,6 +66,18 @@ def create_app(session: Session, settings: AppSettings | None = None) -> FastAPI
     return app
 
 
+def _validation_item(err: dict) -> dict:
+    """One FastAPI validation error in our shape. Broken JSON is reported at `body` with
+    its position in the message (FastAPI puts the character offset where a field goes)."""
+    loc = [str(p)[:64] for p in err.get("loc", ())][:8]
+    msg = str(err.get("msg", ""))
+    if err.get("type") == "json_invalid" and len(loc) == 2:
+        reason = str((err.get("ctx") or {}).get("error", ""))
+        msg = f"{msg} at character {loc[1]}" + (f": {reason}" if reason else "")
+        loc = loc[:1]
+    return {"loc": loc, "msg": _trim(msg), "type": err.get("type", "value_error")}
+
+
 def _trim(text: str) -> str:
     return text if len(text) <= _MAX_MSG else text[: _MAX_MSG - 3] + "..."
 
@@ -79,14 +91,7 @@ def _add_error_handlers(app: FastAPI) -> None:
     async def validation(_: Request, e: RequestValidationError) -> JSONResponse:
         # FastAPI's shape, without `input`/`ctx`: an error never echoes what was sent.
         errors = e.errors()
-        detail = [
-            {
-                "loc": [str(p)[:64] for p in err.get("loc", ())][:8],
-                "msg": _trim(str(err.get("msg", ""))),
-                "type": err.get("type", "value_error"),
-            }
-            for err in errors[:_MAX_ERRORS]
-        ]
+        detail = [_validation_item(err) for err in errors[:_MAX_ERRORS]]
         return JSONResponse({"detail": detail}, status_code=422)
 
     @app.exception_handler(InvalidInput)

@@ -21,6 +21,7 @@ from app.settings import Policy
 from app.validate import MAX_HOLD_TIME, MAX_PLANNED_DURATION, Preset, hit_spec
 from detector import DetectorConfig
 from sim import HitMode, HitSpec, Intensity
+from sim.hitspec import MAX_HIT_IMPULSE, MAX_HIT_SPEED, MIN_HIT_IMPULSE, MIN_HIT_SPEED
 
 __all__ = [
     "ConfigResponse",
@@ -169,8 +170,12 @@ class HitRequest(_Request):
 
     link: Name = Field(description="the link (MuJoCo body) to hit, e.g. r_arm_wr_p_link")
     intensity: Intensity | None = Field(None, description="preset strength (default medium)")
-    speed: float | None = Field(None, gt=0, description="mallet speed at launch, m/s")
-    impulse: float | None = Field(None, gt=0, description="impulse of the hit, N·s")
+    speed: float | None = Field(
+        None, ge=MIN_HIT_SPEED, le=MAX_HIT_SPEED, description="mallet speed at launch, m/s"
+    )
+    impulse: float | None = Field(
+        None, ge=MIN_HIT_IMPULSE, le=MAX_HIT_IMPULSE, description="impulse of the hit, N·s"
+    )
     point: Vector3 | None = Field(None, description="point on the link, world frame, m")
     direction: Vector3 | None = Field(None, description="direction of travel, world frame")
     at: float | None = Field(None, ge=0, description="session time of the launch, s (default now)")

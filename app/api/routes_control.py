@@ -32,12 +32,6 @@ def sender_of(request: Request) -> str:
     return f"api:{client.host}:{client.port}" if client else "api"
 
 
-@router.get("/config", tags=["state"], response_model=ConfigResponse)
-async def get_config(session: SessionDep) -> dict[str, Any]:
-    """Detector settings (shared spec §2-3) and the reaction (`policy`, `hold_time`)."""
-    return session.config()
-
-
 # Plain `def`: these wait (at most a control cycle) for the loop to apply them, so they run
 # on the threadpool rather than on the event loop.
 @router.put(

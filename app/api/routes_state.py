@@ -9,6 +9,7 @@ from fastapi.responses import Response
 
 from app.api.deps import SessionDep
 from app.api.models import (
+    ConfigResponse,
     ErrorResponse,
     EventResponse,
     HealthResponse,
@@ -24,6 +25,12 @@ router = APIRouter(prefix="/api", tags=["state"])
 async def health(session: SessionDep) -> dict[str, Any]:
     """`status`, `source`, `t` (session time, s), `cycle_hz`, compute time, overruns."""
     return session.health()
+
+
+@router.get("/config", response_model=ConfigResponse)
+async def get_config(session: SessionDep) -> dict[str, Any]:
+    """Detector settings (shared spec §2-3) and the reaction (`policy`, `hold_time`)."""
+    return session.config()
 
 
 @router.get("/robot", response_model=RobotResponse)
