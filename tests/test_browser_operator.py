@@ -235,7 +235,7 @@ def test_event_log_row_names_the_joints_and_the_peak_force(page, api):
     names = {j["id"]: j["name"] for j in api.get("/api/robot").json()["joints"]}
     _tab(page, "Control")
     page.get_by_role("button", name="Open the event log (wide)").click()
-    rows = page.locator(f"#jg-events tr[data-event='{ev['event_id']}'] >> visible=true")
+    rows = page.locator(f"#jg-events tbody[data-event='{ev['event_id']}'] >> visible=true")
     row = rows.first
     row.wait_for(state="visible", timeout=30_000)
     text = row.inner_text()

@@ -23,8 +23,9 @@ MAX_ROWS = 100  # newest rows sent to the browser (the whole log is in GET /api/
 
 _CSS = (
     "<style>.jgev{border-collapse:collapse;font:12px system-ui,sans-serif;width:100%}"
-    ".jgev td,.jgev th{padding:2px 5px;border-bottom:1px solid #ddd;text-align:left;"
-    "vertical-align:top}.jgev th{position:sticky;top:0;background:#f2f2f2}"
+    ".jgev td,.jgev th{padding:2px 5px;text-align:left;vertical-align:top}"
+    ".jgev tbody{border-bottom:1px solid #ddd}.jgev thead{position:sticky;top:0;"
+    "background:#f2f2f2}.jgev tr.top td{padding-top:4px}"
     ".jgev .n{text-align:right;white-space:nowrap}"
     ".jgev .unpl{color:#fff;background:#c8102e;border-radius:3px;padding:0 4px}"
     f".jgev .pl{{background:{hex_of('planned_hit')};color:#fff;border-radius:3px;padding:0 4px}}"
@@ -122,12 +123,15 @@ def event_rows(
             cause = _contact_cause(ev["contact_id"], contacts)
         else:
             cause = "no hit matched"
+        # Two lines per event, so that the narrow panel shows it whole: the summary, then
+        # the cause and the joints across the table's width.
         rows.append(
-            f"<tr data-event='{ev.get('event_id')}' data-kind='{kind}'>"
-            f"<td class='n'>#{ev.get('event_id')}</td><td class='n'>{t_start:.2f} s</td>"
-            f"<td><span class='{cls}'>{kind}</span></td><td class='n'>{dur}</td>"
-            f"<td>{cause}</td><td>{'<br>'.join(lines)}"
-            f"<div style='color:#777'>times {after}</div></td></tr>"
+            f"<tbody data-event='{ev.get('event_id')}' data-kind='{kind}'>"
+            f"<tr class='top'><td class='n'>#{ev.get('event_id')}</td>"
+            f"<td class='n'>{t_start:.2f} s</td>"
+            f"<td><span class='{cls}'>{kind}</span></td><td class='n'>{dur}</td></tr>"
+            f"<tr><td></td><td colspan='3'>{cause}<br>{'<br>'.join(lines)}"
+            f"<div style='color:#777'>times {after}</div></td></tr></tbody>"
         )
         if len(rows) >= limit:
             break
@@ -149,8 +153,9 @@ def event_table(
         what = "" if which == "all" else f" ({which})"
         return f"<p id='jg-events-empty'>No collision events{what} yet.</p>"
     head = (
-        "<tr><th>#</th><th>start</th><th>kind</th><th>duration</th><th>matched hit</th>"
-        "<th>joints: first flag after the hit's contact · conditions at that flag</th></tr>"
+        "<thead><tr><th>#</th><th>start</th><th>kind</th><th>duration</th></tr>"
+        "<tr><th></th><th colspan='3'>matched hit · joints: first flag after the hit's "
+        "contact · conditions at that flag</th></tr></thead>"
     )
     note = (
         f"<div style='font:11px sans-serif;color:#666'>newest {len(rows)} of {total}"
