@@ -235,6 +235,7 @@ class Session:
                 self._reaction_status,
                 self._obstacle_book.obstacles,
                 self._obstacle_book.contacts,
+                motion=getattr(self._source, "motion", None),
             )
         return frame
 

@@ -259,6 +259,12 @@ class SimSource:
         """An obstacle is in the scene or a contact with one is still open."""
         return bool(self._sim.obstacles_active)
 
+    @property
+    def motion(self) -> str:
+        """The running motion preset, or "teleop" after joint targets (a plain read: the
+        view's thread asks)."""
+        return str(self._sim.motion)
+
     def set_motion(self, name: str) -> None:
         self._sim.set_motion(name)
 

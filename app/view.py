@@ -27,6 +27,7 @@ def view_frame(
     reaction: Mapping[str, Any] | None = None,
     obstacles: Sequence[Mapping[str, Any]] = (),
     contacts: Sequence[Mapping[str, Any]] = (),
+    motion: str | None = None,
 ) -> ViewFrame:
     out, s = c.out, c.sample
     names = [j.name for j in c.joints]
@@ -61,4 +62,5 @@ def view_frame(
         t_recording=getattr(s, "t_recording", None),
         obstacles=obstacles,
         contacts=contacts,
+        motion=motion,
     )

@@ -334,3 +334,14 @@ def test_docs_load_with_no_outside_request(server, browser_ctx):
         pg.close()
     # ReDoc's footer logo (a CDN URL) is stopped by the pages' own CSP before the network.
     assert outside == [], outside
+
+
+def test_the_motion_choice_follows_a_motion_started_elsewhere(page, api):
+    _tab(page, "Control")
+    choice = page.get_by_label("motion", exact=True)
+    try:
+        assert api.post("/api/motion", json={"name": "wave"}).status_code == 200
+        wait_for(lambda: choice.input_value() == "wave", timeout=20, what="wave shown")
+    finally:
+        assert api.post("/api/motion", json={"name": "idle"}).status_code == 200
+    wait_for(lambda: choice.input_value() == "idle", timeout=20, what="idle shown again")

@@ -280,6 +280,7 @@ class Viewer:
         next_pose = next_panel = next_plot = 0.0
         last_config: dict | None = None
         last_stop = False
+        last_motion: str | None = None
         while not self._stop.is_set():
             now = time.monotonic()
             f = self._safe(self._b.latest)
@@ -299,6 +300,9 @@ class Viewer:
                     if f.stop_latched != last_stop:
                         last_stop = f.stop_latched
                         self._safe(self._show_stop, last_stop)
+                    if f.motion != last_motion:  # started here, by the API or another view
+                        last_motion = f.motion
+                        self._safe(self._show_motion, last_motion)
                     if dict(f.config) != last_config:
                         last_config = dict(f.config)
                         self._safe(self._sync_clients, last_config)
@@ -338,6 +342,12 @@ class Viewer:
             clients = list(self._clients.values())
         for c in clients:
             c.controls.show_stop(latched)
+
+    def _show_motion(self, motion: str | None) -> None:
+        with self._clients_lock:
+            clients = list(self._clients.values())
+        for c in clients:
+            c.controls.show_motion(motion)
 
     def _sync_clients(self, config: dict) -> None:
         with self._clients_lock:

@@ -208,6 +208,12 @@ class ControlPanel:
     def show_stop(self, latched: bool) -> None:
         self.clear.visible = latched
 
+    def show_motion(self, motion: str | None) -> None:
+        """The motion running now, however it was started (a preset's name; others, such
+        as teleoperated targets, leave the choice as it is)."""
+        if motion in self.motion.options:
+            self.motion.value = motion  # type: ignore[misc]  # viser 1.1.1 typing: value setter
+
     def sync(self, config: Mapping[str, Any]) -> None:
         if config.get("policy") in self._policies:
             self._policy_now = str(config["policy"])
