@@ -512,24 +512,25 @@ def offline_terms(
     T = len(q)
     p = np.empty((T, dyn.n))
     beta = np.empty((T, dyn.n))
+
+    Opt = np.ndarray | None
+
+    def state(k: int) -> tuple[np.ndarray, np.ndarray, Opt, Opt, Opt]:
+        """Cycle `k`'s joint state, base state and sole wrench (None where absent)."""
+        free = not mounted
+        return (
+            q[k],
+            qd[k],
+            base_q[k] if free else None,
+            base_v[k] if free else None,
+            sole[k] if free and sole is not None else None,
+        )
+
     if stance is None:  # the model per cycle, the rest on whole arrays (a third faster)
         for k in range(T):
-            p[k], beta[k] = dyn.terms(
-                q[k],
-                qd[k],
-                None if mounted else base_q[k],
-                None if mounted else base_v[k],
-                None if (mounted or sole is None) else sole[k],
-            )
+            p[k], beta[k] = dyn.terms(*state(k))
         q_des_arr = None if q_des is None else np.asarray(q_des, dtype=float)
         return p, terms.run(q, qd, beta, q_des_arr)
     for k in range(T):
-        p[k], beta[k] = terms.step(
-            q[k],
-            qd[k],
-            None if mounted else base_q[k],
-            None if mounted else base_v[k],
-            None if (mounted or sole is None) else sole[k],
-            None if q_des is None else q_des[k],
-        )
+        p[k], beta[k] = terms.step(*state(k), None if q_des is None else q_des[k])
     return p, beta
