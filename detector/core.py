@@ -91,7 +91,8 @@ class Detector:
         self._kends(self._cfg.hampel_window)
 
     def _kends(self, hampel_window: int) -> None:
-        """The kernel's store of truncated-window statistics (sliding updates)."""
+        """The kernel's stores of sliding windows, reset by any reconfigure: truncated-window
+        statistics and the last window's filled torque."""
         h = max(1, (hampel_window - 1) // 2)
         self._kemed = np.zeros((self._n, self._cap, h))
         self._kemad = np.zeros((self._n, self._cap, h))
