@@ -60,6 +60,21 @@ BANNER_BOX = """
 """
 
 
+# viser's toasts (Mantine notifications) shown now, and those over the banner's rectangle.
+TOASTS_OVER_BANNER = """
+(() => {
+  const b = [...document.querySelectorAll("#jg-banner")]
+    .map(e => e.getBoundingClientRect()).find(r => r.width > 0);
+  const shown = [...document.querySelectorAll(".mantine-Notification-root")]
+    .map(e => [e.getBoundingClientRect(), e.innerText.slice(0, 60)])
+    .filter(([r]) => r.width > 0 && r.height > 0);
+  const over = b ? shown.filter(([r]) => r.left < b.right && r.right > b.left
+    && r.top < b.bottom && r.bottom > b.top) : [];
+  return {shown: shown.map(x => x[1]), over: over.map(x => x[1])};
+})()
+"""
+
+
 # The y-axis tick labels each uPlot chart shows now (viser's `__viserTestpoints` hook).
 Y_TICKS = """
 (() => Object.values((window.__viserTestpoints || {}).uplots || {})
@@ -153,6 +168,11 @@ def test_stop_banner_refusal_clear_and_the_pose_holds(page, api):
         alert = page.get_by_role("alert").filter(has_text="protective stop")
         alert.first.wait_for(state="visible", timeout=30_000)
         assert "refused" in alert.first.inner_text()
+        # No toast covers the banner (they stack over the view's top-left otherwise):
+        # neither the refusal nor viser's "software WebGL" notice (SwiftShader here).
+        toasts = page.evaluate(TOASTS_OVER_BANNER)
+        assert any("refused" in t for t in toasts["shown"]), toasts
+        assert toasts["over"] == [], toasts
 
         # Clear it in the page once the hit is over: one clear is enough (the policy is
         # still `stop`), and the robot keeps its pose instead of resuming a motion.

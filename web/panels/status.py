@@ -23,6 +23,12 @@ _BANNER = (
     "box-shadow:0 2px 6px rgba(0,0,0,.35);border-bottom-right-radius:6px"
 )
 _RED, _AMBER, _BLUE = "#c8102e", "#b35c00", "#2f5f8f"
+# viser's toasts stack over the view's top-left corner, above any HTML of the panel (its
+# stacking context): while a banner shows they stack up from above the legend instead,
+# so that none covers the banner's text (viser's "software WebGL" notice, a refusal).
+_TOASTS_CLEAR = (
+    "<style>.mantine-Notifications-root{top:auto!important;bottom:14em!important}</style>"
+)
 
 
 def joint_label(name: str, joints: Sequence[JointMeta]) -> str:
@@ -53,7 +59,8 @@ def stop_event(f: ViewFrame, t_stop: float) -> Mapping[str, Any] | None:
 
 def banner_html(f: ViewFrame | None, joints: Sequence[JointMeta]) -> str:
     """The banner across the view: red while a stop is latched (event, joints, time,
-    what is refused), tinted while chains hold, a note after a clear; else empty."""
+    what is refused), tinted while chains hold, a note after a clear; else empty. While
+    it shows, viser's toasts move down to the left of the view (`_TOASTS_CLEAR`)."""
     if f is None:
         return ""
     r = f.reaction or {}
@@ -69,7 +76,7 @@ def banner_html(f: ViewFrame | None, joints: Sequence[JointMeta]) -> str:
             f"PROTECTIVE STOP latched {when}{what}{who}<br>"
             "<span style='font-weight:400;font-size:13px'>All joints hold. Motions and "
             "targets are refused until <b>Clear protective stop</b>; the robot then keeps "
-            "this pose until a motion is started.</span></div>"
+            f"this pose until a motion is started.</span></div>{_TOASTS_CLEAR}"
         )
     chains = r.get("chains") or {}
     if chains:
@@ -82,14 +89,14 @@ def banner_html(f: ViewFrame | None, joints: Sequence[JointMeta]) -> str:
             f"HOLDING {names} since t = {since:.2f} s{by}<br>"
             "<span style='font-weight:400;font-size:13px'>After an unplanned collision; "
             f"released {html.escape(str(f.config.get('hold_time', '?')))} s after the "
-            "chain's last flag (policy hold).</span></div>"
+            f"chain's last flag (policy hold).</span></div>{_TOASTS_CLEAR}"
         )
     cleared = r.get("last_cleared")
     if cleared is not None and 0 <= f.t - float(cleared) < CLEARED_NOTE_S:
         return (
             f"<div id='jg-banner' data-state='cleared' style='{_BANNER};background:{_BLUE}'>"
             f"Stop cleared at t = {float(cleared):.2f} s: the robot holds its pose until a "
-            "motion is started.</div>"
+            f"motion is started.</div>{_TOASTS_CLEAR}"
         )
     return ""
 
