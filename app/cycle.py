@@ -40,6 +40,9 @@ class Cycle:
     # Robot-obstacle contacts in progress or ended within the last 0.5 s (`GET /api/contacts`
     # objects, docs/obstacles.md); the state object has `contacts` only when there are any.
     contacts: tuple[dict[str, Any], ...] = ()
+    # (n,) bool: joints whose conditions have held violated long enough for the view's
+    # orange (`web.colors.Attention`); None: every joint with a condition violated now.
+    attention: np.ndarray | None = None
     _cache: dict[str, Any] = field(default_factory=dict, repr=False)
 
     def state(self) -> dict[str, Any]:

@@ -47,6 +47,7 @@ from app.validate import (
 from app.view import view_frame
 from sim import HitCapacityError, HitSpec
 from sim.obstacles import MAX_OBSTACLES, ObstaclePose, ObstacleSpec
+from web.colors import Attention
 from web.protocol import JointMeta, ViewFrame
 
 __all__ = ["Session"]
@@ -110,6 +111,7 @@ class Session:
             "startup": cfg,
         }
         self._det = Detector(cfg, n_joints=len(ids), joint_ids=ids)
+        self._attention = Attention(len(ids), self._source.dt)
         self._check_dynamics(cfg)
         self._sync_dynamics()
         self._events = EventLog(ids, settings.events, settings.match_window, self._source.dt)
@@ -733,6 +735,7 @@ class Session:
             return False
         if getattr(s, "restart", False):  # a replay's seek or wrap: a fresh detector from here
             self._det.reset()
+            self._attention.reset()
         recorded = getattr(s, "settings", None)  # a replay: settings its recording changed to
         if recorded is not None and not self._operator_config:
             cfg = self._cfg.replace(**recorded)
@@ -796,6 +799,7 @@ class Session:
             joints=self._specs,
             wall_time=time.time(),
             contacts=self._obstacle_book.recent(t) if self._obstacle_book.contacts else (),
+            attention=self._attention.update(out.conditions),
         )
         self._t = t
         self._index = k + 1

@@ -44,6 +44,7 @@ def view_frame(
         values=out.values,
         thresholds=out.thresholds,
         conditions=out.conditions,
+        attention=c.attention,
         collision=out.collision,
         fault=out.fault,
         planned=c.planned,

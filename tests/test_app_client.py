@@ -55,7 +55,8 @@ def test_view_frame_fits_the_web_protocol(session):
     assert isinstance(f, ViewFrame)
     n = len(session.joints)
     assert n == 29 and f.qpos.shape == (session.model.nq,)
-    for name in ("q", "qd", "tau", "q_des", "tau_filtered", "collision", "fault", "planned"):
+    names = ("q", "qd", "tau", "q_des", "tau_filtered", "collision", "fault", "planned")
+    for name in (*names, "attention"):
         assert getattr(f, name).shape == (n,), name
     for name in ("values", "thresholds", "conditions", "ranges"):
         assert getattr(f, name).shape == (n, 3), name

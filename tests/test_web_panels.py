@@ -146,7 +146,7 @@ def test_planned_contact_is_never_red_and_held_links_are_tinted():
     c = LinkColorer(np.array([0, 1, 2]), 3, hold=3.0)
     flags = np.array([True, False, False])
     codes = c.states(
-        0.0, np.zeros((3, 3), bool), flags, planned=flags, fault=np.zeros(3, bool),
+        0.0, np.zeros(3, bool), flags, planned=flags, fault=np.zeros(3, bool),
         held=np.array([False, True, False]),
     )  # fmt: skip
     assert [STATES[k] for k in codes] == ["planned_hit", "held", "normal"]
@@ -172,10 +172,33 @@ def test_kept_marks_are_those_of_the_latest_collision():
     c = LinkColorer(np.array([0, 1, 2]), 3, hold=0.5)
     c.note(0.0, np.array([True, False, False]))
     c.sticky = True  # turning it on starts clean: the old mark is not brought back
-    z3, z = np.zeros((3, 3), bool), np.zeros(3, bool)
-    assert not c.states(5.0, z3, z, z, z).any()
+    z = np.zeros(3, bool)
+    assert not c.states(5.0, z, z, z, z).any()
     c.note(10.0, np.array([False, True, False]))
     c.note(10.3, np.array([False, False, True]))  # the same collision spreading
-    assert list(c.states(60.0, z3, z, z, z)) == [0, 5, 5]  # kept long after `hold`
+    assert list(c.states(60.0, z, z, z, z)) == [0, 5, 5]  # kept long after `hold`
     c.note(70.0, np.array([True, False, False]))  # a new hit replaces them
-    assert list(c.states(80.0, z3, z, z, z)) == [5, 0, 0]
+    assert list(c.states(80.0, z, z, z, z)) == [5, 0, 0]
+
+
+def test_a_link_turns_orange_only_once_its_conditions_stay_violated():
+    """The on-delay of `Attention`: single-cycle violations (torque-rate noise at rest)
+    never colour a link; a violation held for `ATTENTION_DELAY` does, at any rate."""
+    from web.colors import ATTENTION_DELAY, Attention
+
+    att = Attention(2, dt=0.008)
+    assert att.cycles == 3 and Attention(2, dt=0.001).cycles == round(ATTENTION_DELAY / 0.001)
+    blip, none = np.array([[False, False, True], [False] * 3]), np.zeros((2, 3), bool)
+    for _ in range(50):  # every other cycle: never three in a row
+        assert not att.update(blip).any()
+        assert not att.update(none).any()
+    held = np.array([[True, False, False], [False, True, True]])
+    got = [att.update(held).tolist() for _ in range(4)]
+    assert got == [[False, False], [False, False], [True, True], [True, True]]
+    assert not att.update(none).any()  # off at once
+    c = LinkColorer(np.array([0, 1]), 2, hold=1.0)
+    z = np.zeros(2, bool)
+    assert [STATES[k] for k in c.states(0.0, np.array([True, False]), z, z, z)] == [
+        "condition",
+        "normal",
+    ]

@@ -27,17 +27,43 @@ PALETTE: dict[LinkState, tuple[int, int, int]] = {
     "collision": (220, 0, 0),
     "fault": (200, 40, 220),
 }
+#: s a joint's conditions must stay violated, every cycle, before its link turns orange:
+#: an on-delay, as alarm practice (ISA-18.2) handles chattering alarms. Single torque-rate
+#: violations come and go at rest (0.6 % of a joint's cycles: some link in 16 % of them,
+#: shipped settings, idle), an impact's last tens of ms.
+ATTENTION_DELAY = 0.024
 #: What each colour means, for the always-visible legend (same order as STATES).
 MEANING: dict[LinkState, str] = {
     "normal": "normal",
     "held": "held by the reaction (stop or hold)",
-    "condition": "a condition (C1-C3) violated now",
+    "condition": f"a condition (C1-C3) violated ≥ {ATTENTION_DELAY * 1000:.0f} ms",
     "planned": "planned contact declared",
     "planned_hit": "planned contact felt",
     "collision": "unplanned collision",
     "fault": "sensor fault (non-finite input)",
 }
 MALLET_COLOR = (120, 80, 40)
+
+
+class Attention:
+    """Per joint, whether some condition has been violated on each of the last
+    `ATTENTION_DELAY` s of cycles (`dt` s each): what the view colours orange. Fed every
+    cycle by the loop, since the view itself sees only one cycle in several."""
+
+    def __init__(self, n: int, dt: float, delay: float = ATTENTION_DELAY) -> None:
+        self.cycles = max(1, round(delay / dt))
+        self._run = np.zeros(n, dtype=np.int64)
+
+    def update(self, conditions: np.ndarray) -> np.ndarray:
+        """`(n,)` bool from this cycle's `(n, 3)` conditions."""
+        violated = np.asarray(conditions, bool).any(axis=1)
+        self._run = np.where(violated, self._run + 1, 0)
+        return self._run >= self.cycles
+
+    def reset(self) -> None:
+        self._run[:] = 0
+
+
 IMPACT_COLOR = (255, 120, 0)
 
 
@@ -87,15 +113,15 @@ class LinkColorer:
     def states(
         self,
         now: float,
-        conditions: np.ndarray,
+        attention: np.ndarray,
         collision: np.ndarray,
         planned: np.ndarray,
         fault: np.ndarray,
         held: np.ndarray | None = None,
     ) -> np.ndarray:
-        """(n_links,) int codes into `STATES` for per-joint (n, 3)/(n,) flags of
-        the newest cycle (`held` (n,) bool: joints the reaction holds), plus
-        collisions `note`d within the last `hold` s."""
+        """(n_links,) int codes into `STATES` for per-joint (n,) flags of the newest
+        cycle (`attention`: conditions violated long enough, `Attention`; `held`: joints
+        the reaction holds), plus collisions `note`d within the last `hold` s."""
         jl = self._joint_link
         code = np.zeros(self._n, dtype=int)
         collision, planned = np.asarray(collision, bool), np.asarray(planned, bool)
@@ -106,7 +132,7 @@ class LinkColorer:
         # np.maximum.at: several joints may move the same link.
         if held is not None:
             np.maximum.at(code, jl, np.where(np.asarray(held, bool), 1, 0))
-        np.maximum.at(code, jl, np.where(np.asarray(conditions, bool).any(axis=1), 2, 0))
+        np.maximum.at(code, jl, np.where(np.asarray(attention, bool), 2, 0))
         np.maximum.at(code, jl, np.where(planned, np.where(collision, 4, 3), 0))
         code[recent] = np.maximum(code[recent], 5)
         np.maximum.at(code, jl, np.where(np.asarray(fault, bool), 6, 0))

@@ -65,6 +65,9 @@ class ViewFrame:
     # the one running now. Empty/None: the view offers idle/head_sweep/wave.
     motions: Sequence[str] = ()
     motion: str | None = None
+    # (n,) bool: joints whose conditions stayed violated long enough to colour their links
+    # (`web.colors.Attention`); None: any condition violated this cycle.
+    attention: np.ndarray | None = None
     # What the reaction holds and why (`app.reaction.Reaction.status()`): `latched`,
     # `stop` ({t, joints: names} or None), `held` (names), `chains` (held chain →
     # {since, flagged}), `last_cleared`. Empty: the view knows only `held`/`stop_latched`.
