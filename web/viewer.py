@@ -329,7 +329,7 @@ class Viewer:
 
     def _draw(self, f: ViewFrame, now: float) -> None:
         held = np.isin(self._joint_names, list(f.held)) if f.held else None
-        attention = f.attention if f.attention is not None else f.conditions.any(axis=1)
+        attention = f.attention if f.attention is not None else np.asarray(f.conditions.any(1))
         codes = self._colorer.states(now, attention, f.collision, f.planned, f.fault, held)
         body_codes = np.where(self._body_link >= 0, codes[np.maximum(self._body_link, 0)], -1)
         with self.server.atomic():
