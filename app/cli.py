@@ -223,6 +223,13 @@ def serve(settings: AppSettings, log_level: str = "info", source: Any = None) ->
     except ValueError as e:  # bad detector/event settings from the config file
         print(f"jointguard serve: {e}", file=sys.stderr)
         return 2
+    if settings.record:  # asked to record from the start: refuse to run without it
+        try:
+            session.recorder.prepare()
+        except ValueError as e:
+            session.close()
+            print(f"jointguard serve: --record: {e}", file=sys.stderr)
+            return 2
     # The loop thread is busy (always in --fast): with CPython's default 5 ms switch interval
     # every GIL hand-over to the API/stream threads could wait that long; 0.5 ms keeps the API
     # responsive for a few percent of loop throughput.

@@ -105,12 +105,14 @@ class Recorder:
         return self._writer is not None
 
     def prepare(self) -> None:
-        """Make sure the directory exists (on the caller's thread, never the loop's)."""
+        """Make sure the directory exists (on the caller's thread, never the loop's).
+        `NotAvailable` (the server's setting, not the request's) naming it otherwise."""
         try:
             self.directory.mkdir(parents=True, exist_ok=True)
         except OSError as e:
-            raise InvalidInput(
-                "dir", f"cannot create {self.directory}: {e.strerror or e}"
+            raise NotAvailable(
+                f"the recording directory {self.directory} cannot be used: "
+                f"{e.strerror or e} (set it with `serve --record DIR`)"
             ) from None
 
     def start(self) -> dict[str, Any]:

@@ -293,8 +293,11 @@ class ReplaySource:
     # -- reads (any thread) ----------------------------------------------------------------------
 
     def status(self) -> dict[str, Any]:
-        """The `GET /api/replay` object (times in s of the recording's clock)."""
+        """The `GET /api/replay` object (times in s of the recording's clock). After a
+        seek, the cycle it goes to (delivered at the loop's next cycle)."""
         last = self._last
+        if self._restart and self._k < len(self._t):  # a jump not yet delivered
+            last = self._k
         rec = self.recording
         return {
             "file": rec.path,

@@ -146,6 +146,24 @@ def test_strict_types_in_commands(api):
     assert r.status_code == 422
 
 
+def test_requests_without_a_body_refuse_fields_rather_than_ignore_them(api):
+    for path in ("/api/stop/clear", "/api/recording/start", "/api/recording/stop"):
+        r = api.post(path, json={"dir": "/tmp"})
+        assert r.status_code == 422, (path, r.text)
+        assert ["body", "dir"] in [d["loc"] for d in r.json()["detail"]], r.json()
+    assert api.post("/api/stop/clear", json={}).status_code == 200
+    assert api.post("/api/stop/clear").status_code == 200
+    assert not api.get("/api/recording").json()["active"]  # nothing was started
+
+
+def test_a_bad_record_directory_refuses_to_serve(tmp_path):
+    taken = tmp_path / "afile"
+    taken.write_text("not a directory")
+    r = _run_cli("serve", "--headless", "--record", str(taken))
+    assert r.returncode == 2, r.stderr
+    assert "--record" in r.stderr and str(taken) in r.stderr and "Traceback" not in r.stderr
+
+
 def test_cross_site_requests_are_refused(api, server):
     evil = {"Origin": "http://evil.example", "content-type": "text/plain"}
     r = api.post("/api/stop/clear", headers=evil, content=b"")

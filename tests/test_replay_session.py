@@ -173,7 +173,8 @@ def test_paused_nothing_moves_and_step_moves_exactly_one_cycle(replay):
 def test_seek_restarts_the_detector_like_a_fresh_one_from_there(rec, replay):
     s, c, sink = replay
     k0 = 180
-    post(c, action="seek", t=float(rec.t[k0]))
+    answer = post(c, action="seek", t=float(rec.t[k0]))
+    assert answer["cycle"] == k0 and answer["position"] == float(rec.t[k0])  # once applied
     wait_for(lambda: c.get("/api/replay").json()["cycle"] == k0, timeout=10)
     post(c, action="play", speed="max")
     run_to_end(s)
@@ -264,3 +265,22 @@ def test_serve_replay_refuses_an_unreadable_file_naming_it(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         main(["serve", "--headless", "--replay", str(bad), "--speed", "0.1"])
     assert e.value.code == 2 and "speed" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("body", "field"),
+    [
+        ({"action": "seek", "t": "5"}, "t"),  # a string is not a time
+        ({"action": "set", "loop": "yes"}, "loop"),
+        ({"action": "set", "loop": 1}, "loop"),
+        ({"action": "set", "speed": True}, "speed"),
+    ],
+)
+def test_replay_commands_are_strict(replay, body, field):
+    _, c, _ = replay
+    before = c.get("/api/replay").json()
+    r = c.post("/api/replay", json=body)
+    assert r.status_code == 422, r.text
+    assert any(field in d["loc"] for d in r.json()["detail"]), r.json()
+    after = c.get("/api/replay").json()
+    assert (after["loop"], after["speed"]) == (before["loop"], before["speed"])

@@ -34,6 +34,7 @@ __all__ = [
     "HitResponse",
     "MotionRequest",
     "MotionResponse",
+    "NoFields",
     "PlannedRequest",
     "PlannedResponse",
     "RobotResponse",
@@ -47,6 +48,11 @@ MAX_INT = 2**31  # no integer setting is near this; bounds what a client can mak
 
 class _Request(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
+
+
+class NoFields(_Request):
+    """The body of a request that takes none: absent or `{}`; any field is refused (422
+    naming it) rather than ignored."""
 
 
 class _Response(BaseModel):

@@ -18,6 +18,7 @@ from app.api.models import (
     HitResponse,
     MotionRequest,
     MotionResponse,
+    NoFields,
     PlannedRequest,
     PlannedResponse,
     StopClearResponse,
@@ -68,6 +69,8 @@ def post_planned(body: PlannedRequest, session: SessionDep, request: Request) ->
 
 
 @router.post("/stop/clear", dependencies=Protected, responses=COMMAND_ERRORS)
-def post_stop_clear(session: SessionDep, request: Request) -> StopClearResponse:
+def post_stop_clear(
+    session: SessionDep, request: Request, body: NoFields | None = None
+) -> StopClearResponse:
     """Clear a latched protective stop."""
     return StopClearResponse(**session.clear_stop(sender=sender_of(request)))

@@ -14,6 +14,7 @@ from fastapi.responses import FileResponse
 from pydantic import BaseModel, Field
 
 from app.api.deps import COMMAND_ERRORS, Protected, SessionDep
+from app.api.models import NoFields
 from app.api.routes_control import sender_of
 from app.errors import InvalidInput
 
@@ -56,7 +57,9 @@ async def recording_status(session: SessionDep) -> dict[str, Any]:
     response_model=RecordingStatus,
     responses=COMMAND_ERRORS,
 )
-def recording_start(session: SessionDep, request: Request) -> dict[str, Any]:
+def recording_start(
+    session: SessionDep, request: Request, body: NoFields | None = None
+) -> dict[str, Any]:
     """Start recording to a new file (named by UTC time); 409 if already recording."""
     return session.start_recording(sender=sender_of(request))
 
@@ -67,7 +70,9 @@ def recording_start(session: SessionDep, request: Request) -> dict[str, Any]:
     response_model=RecordingStatus,
     responses=COMMAND_ERRORS,
 )
-def recording_stop(session: SessionDep, request: Request) -> dict[str, Any]:
+def recording_stop(
+    session: SessionDep, request: Request, body: NoFields | None = None
+) -> dict[str, Any]:
     """Stop recording; answers once the file is finished. 409 if not recording."""
     return session.stop_recording(sender=sender_of(request))
 

@@ -9,9 +9,10 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Request
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, Field
 
 from app.api.deps import COMMAND_ERRORS, Protected, SessionDep
+from app.api.models import _Request
 from app.api.routes_control import sender_of
 from recordings.replay import MAX_SPEED, MIN_SPEED, TransportAction
 
@@ -20,11 +21,10 @@ router = APIRouter(prefix="/api", tags=["replay"])
 Speed = Annotated[float, Field(ge=MIN_SPEED, le=MAX_SPEED)] | Literal["max"]
 
 
-class ReplayCommand(BaseModel):
+class ReplayCommand(_Request):
     """A transport command. `t` (s, the recording's clock) only with "seek"; `speed`
-    (× real time, or "max": as fast as possible) and `loop` with any action."""
-
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    (× real time, or "max": as fast as possible) and `loop` with any action. Strict, as
+    every request body: "5" is not a time, nor 1 a boolean."""
 
     action: TransportAction = Field(
         description="play, pause, step (one cycle, paused), seek (to t), set (speed/loop only)"
