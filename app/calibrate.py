@@ -20,6 +20,8 @@ from typing import TYPE_CHECKING, NotRequired, TypedDict, TypeGuard
 
 import numpy as np
 
+from app.outputs import check_output_file, write_text_atomic
+
 if TYPE_CHECKING:
     from detector.config import Mode
     from sim.config import MotionName
@@ -27,6 +29,8 @@ if TYPE_CHECKING:
 
 __all__ = ["CalibrationConfig", "CalibrationResult", "calibrate", "simulate_run", "write_toml"]
 
+#: Where `calibrate` writes by default (its directory is created if missing, not others).
+DEFAULT_OUT = Path("configs/residual.toml")
 GATE_FLOOR = 0.05  # N·m, lowest servo-gate width (about 3 current units of a 20 W servo)
 WARMUP = 1.0  # s not used at the start of a run (observer and motion fade-in)
 TELEOP_PERIOD = 1.5  # s between operator targets
@@ -336,9 +340,7 @@ def write_toml(result: CalibrationResult, path: Path, extra: Sequence[str] = ())
             "residual_servo_limit",
         ):
             lines.append(f"{key} = [{', '.join(repr(float(v)) for v in s[key])}]")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(lines) + "\n")
+    write_text_atomic(Path(path), "\n".join(lines) + "\n")
 
 
 def add_calibrate_arguments(p) -> None:
@@ -347,7 +349,7 @@ def add_calibrate_arguments(p) -> None:
     p.add_argument(
         "--out",
         type=Path,
-        default=Path("configs/residual.toml"),
+        default=DEFAULT_OUT,
         metavar="FILE",
         help="settings file to write (default configs/residual.toml)",
     )
@@ -385,6 +387,22 @@ def add_calibrate_arguments(p) -> None:
     )
 
 
+def _csv(name: str, text: object, kind: type) -> list:
+    """A comma-separated option's items: no empty item, no repeat (ValueError naming it)."""
+    items = [x.strip() for x in str(text).split(",")]
+    if not all(items):
+        raise ValueError(f"{name}: an empty item in {text!r} (separate items by one comma)")
+    try:
+        values = [kind(x) for x in items]
+    except ValueError:
+        what = "integers" if kind is int else "names"
+        msg = f"{name} must be {what} separated by commas, got {text!r}"
+        raise ValueError(msg) from None
+    if len(set(values)) != len(values):
+        raise ValueError(f"{name}: an item is given twice in {text!r}")
+    return values
+
+
 def run_calibrate(args) -> int:
     """`jointguard calibrate`: returns the exit code (2 on bad options)."""
     import sys
@@ -392,14 +410,11 @@ def run_calibrate(args) -> int:
     from detector import DetectorConfig
 
     try:
-        try:
-            seeds = tuple(int(s) for s in str(args.seeds).split(",") if s.strip())
-        except ValueError:
-            msg = f"seeds must be integers separated by commas, got {args.seeds!r}"
-            raise ValueError(msg) from None
+        check_output_file(args.out, make_parent=args.out == DEFAULT_OUT)
+        seeds = tuple(_csv("seeds", args.seeds, int))
         cfg = CalibrationConfig(
             seeds=seeds,
-            motions=tuple(m.strip() for m in str(args.motions).split(",") if m.strip()),
+            motions=tuple(_csv("motions", args.motions, str)),
             seconds=float(args.seconds),
             teleop_seconds=float(args.teleop_seconds),
             mounted=not args.free_standing,

@@ -416,12 +416,15 @@ def _print_report(report: Mapping[str, Any], out: TextIO) -> None:
 
 def run_evaluate(args: argparse.Namespace) -> int:
     """The `evaluate` command; returns the exit code."""
+    from app.outputs import check_output_file, write_text_atomic
     from app.settings import load_settings
     from recordings.bags import BagConfig
     from recordings.loader import read_any
 
     try:
         settings = load_settings(args.config, env={}) if args.config else None
+        if args.json is not None:
+            check_output_file(args.json)
     except ValueError as e:
         print(f"jointguard evaluate: {e}", file=sys.stderr)
         return 2
@@ -458,15 +461,12 @@ def run_evaluate(args: argparse.Namespace) -> int:
         "failed": failed,
     }
     if args.json is not None:
-        _write_json(args.json, document)
+        try:
+            write_text_atomic(args.json, json.dumps(document, indent=1, allow_nan=False) + "\n")
+        except OSError as e:
+            print(f"jointguard evaluate: {args.json}: {e.strerror or e}", file=sys.stderr)
+            return 2
     return 2 if failed else 0
-
-
-def _write_json(path: Path, document: Mapping[str, Any]) -> None:
-    text = json.dumps(document, indent=1, allow_nan=False)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text + "\n")
-    tmp.replace(path)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

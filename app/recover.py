@@ -24,12 +24,15 @@ def add_recover_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_recover(args: argparse.Namespace) -> int:
     """Exit 0 with a one-line summary; 2 with the problem on stderr."""
+    from app.outputs import check_output_file
     from recordings import RecordingError
     from recordings.recover import recover
 
     try:
+        if args.output is not None:
+            check_output_file(args.output)
         r = recover(args.file, args.output, overwrite=args.force)
-    except RecordingError as e:
+    except (RecordingError, ValueError) as e:
         print(f"jointguard recover: {e}", file=sys.stderr)
         return 2
     span = 0.0 if r.t_start_ns is None or r.t_end_ns is None else (r.t_end_ns - r.t_start_ns) / 1e9

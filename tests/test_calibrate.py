@@ -66,4 +66,15 @@ def test_calibrate_refuses_bad_options(tmp_path, capsys):
     assert run_calibrate(_args("--out", str(out), "--seconds", "0")) == 2
     assert run_calibrate(_args("--out", str(out), "--seeds", "1,x")) == 2
     assert "seeds must be integers" in capsys.readouterr().err
+    assert run_calibrate(_args("--out", str(out), "--seeds", "1,,2")) == 2
+    assert "empty item" in capsys.readouterr().err
+    assert run_calibrate(_args("--out", str(out), "--motions", "teleop,teleop")) == 2
+    assert "given twice" in capsys.readouterr().err
     assert not out.exists()
+    # An output it could not write is refused before minutes of simulation, and no
+    # directory is made but the default's (configs/).
+    deep = tmp_path / "a" / "b" / "x.toml"
+    assert run_calibrate(_args("--out", str(deep))) == 2
+    assert "no such directory" in capsys.readouterr().err and not (tmp_path / "a").exists()
+    assert run_calibrate(_args("--out", str(tmp_path))) == 2
+    assert "is a directory" in capsys.readouterr().err

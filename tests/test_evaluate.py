@@ -144,3 +144,13 @@ def test_the_residual_mode_evaluates_a_recording_of_the_simulated_robot(files, t
     other = SimpleNamespace(joint_ids=[1, 2], metadata={})
     with pytest.raises(ValueError, match="not the simulated THORMANG3"):
         _residual_terms(other, DetectorConfig(mode="residual", residual_threshold=(1.0, 1.0)))
+
+
+@pytest.mark.parametrize("where", ["missing_dir", "a_directory"])
+def test_a_bad_report_path_is_refused_before_any_work(files, tmp_path, capsys, where):
+    out = tmp_path / "nowhere" / "x.json" if where == "missing_dir" else tmp_path
+    assert main(["evaluate", str(files["ours"]), "--json", str(out)]) == 2
+    err = capsys.readouterr()
+    assert str(out) in err.err and "Traceback" not in err.err
+    assert "cycles" not in err.out  # refused before evaluating anything
+    assert list(tmp_path.iterdir()) == []  # no stray temporary file

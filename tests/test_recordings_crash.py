@@ -201,3 +201,14 @@ def test_recover_command_exits_2_on_a_missing_file(tmp_path, capsys):
 
     assert main(["recover", str(tmp_path / "gone.mcap")]) == 2
     assert "gone.mcap: cannot open" in capsys.readouterr().err
+
+
+def test_recover_refuses_an_output_it_cannot_write_before_reading(tmp_path, capsys):
+    from app.cli import main
+
+    ok = _ours(tmp_path / "ok.mcap", [_state(1)])
+    for out in (tmp_path / "no" / "x.mcap", tmp_path):
+        assert main(["recover", str(ok), "-o", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert str(out) in err and "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ok.mcap"]
