@@ -190,7 +190,7 @@ class Recorder:
         except OSError:
             return []
         files = [p for p in files if p.is_file() and not p.is_symlink()]
-        files.sort(key=lambda p: p.name, reverse=True)
+        files.sort(key=_age_key, reverse=True)
         active = self._writer
         out = []
         for p in files[:MAX_LISTED]:
@@ -271,3 +271,15 @@ def describe_session(robot: str, joints: Any, source: Any, dt: float) -> Session
         model=getattr(source, "model", None),
         model_xml=xml,
     )
+
+
+_OURS = re.compile(r"jointguard-(\d{8}T\d{6}Z)(?:-(\d+))?\.mcap")
+
+
+def _age_key(p: Path) -> tuple[str, int, str]:
+    """Sorts our file names by their UTC stamp and sequence (`-2`, `-3`... in the same
+    second come after the first); other names after all of ours, by name."""
+    m = _OURS.fullmatch(p.name)
+    if m is None:
+        return ("", 0, p.name)
+    return (m.group(1), int(m.group(2) or 1), p.name)

@@ -124,3 +124,25 @@ def test_a_session_whose_disk_stalls_runs_on_and_reports_the_drops(tmp_path, mon
         st = s.stop_recording(sender="test")
     assert st["complete"] and st["error"] is None
     assert st["dropped"] > 100 and st["cycles"] >= 20
+
+
+def test_the_list_is_newest_first_within_a_second_too(tmp_path):
+    from app.recorder import Recorder
+
+    names = [
+        "jointguard-20261214T101500Z.mcap",
+        "jointguard-20261214T101500Z-2.mcap",
+        "jointguard-20261214T101500Z-3.mcap",
+        "jointguard-20261214T101459Z-10.mcap",
+        "copied.mcap",
+    ]
+    for name in names:
+        (tmp_path / name).write_bytes(b"")
+    rec = Recorder(tmp_path, describe=lambda: None, settings=dict)  # type: ignore[arg-type,return-value]
+    assert [e["name"] for e in rec.list()] == [
+        "jointguard-20261214T101500Z-3.mcap",
+        "jointguard-20261214T101500Z-2.mcap",
+        "jointguard-20261214T101500Z.mcap",
+        "jointguard-20261214T101459Z-10.mcap",
+        "copied.mcap",
+    ]
