@@ -159,11 +159,6 @@ def load_grid(path: str | Path) -> Grid:
             raise GridError(
                 f"{where}: [grid] {key}: at most {MAX_VALUES} values, got {len(values)}"
             )
-        for v in values:  # each value alone on the fixed settings: the key at fault named
-            try:
-                start.replace(**{key: _tupled(v)})
-            except (TypeError, ValueError) as e:
-                raise GridError(f"{where}: [grid] {key} = {_short(v)}: {e}") from None
         total *= len(values)
     if total > MAX_SETTINGS:
         raise GridError(f"{where}: [grid] names {total} combinations; at most {MAX_SETTINGS}")
@@ -175,16 +170,19 @@ def load_grid(path: str | Path) -> Grid:
 
     settings = []
     keys = list(axes)
+    failed: list[tuple[int, dict[str, Any], str]] = []
     for i, combo in enumerate(itertools.product(*(axes[k] for k in keys))):
         swept = dict(zip(keys, combo))
         try:
             cfg = start.replace(**{k: _tupled(v) for k, v in swept.items()})
         except (TypeError, ValueError) as e:
-            text = ", ".join(f"{k} = {_short(v)}" for k, v in swept.items())
-            raise GridError(f"{where}: [grid] combination {i} ({text}): {e}") from None
+            failed.append((i, swept, str(e)))
+            continue
         config = cfg.to_dict()
         config.pop("dt")
         settings.append(Setting(i, swept, config))
+    if failed:
+        raise GridError(f"{where}: [grid] {_first_fault(failed, settings)}")
     return Grid(
         path=str(path),
         base=base,
@@ -195,6 +193,20 @@ def load_grid(path: str | Path) -> Grid:
         chunk=chunk,
         settings=tuple(settings),
     )
+
+
+def _first_fault(failed: list[tuple[int, dict[str, Any], str]], valid: list[Setting]) -> str:
+    """What to name for the invalid combinations `failed` (index, swept, error): a value
+    that no combination can use (`window = 300: ...`), else the first invalid
+    combination (`combination 1 (window = 10, hampel_window = 11): ...`)."""
+    usable = {(k, repr(v)) for s in valid for k, v in s.swept.items()}
+    for _, swept, error in failed:
+        for k, v in swept.items():
+            if (k, repr(v)) not in usable:
+                return f"{k} = {_short(v)}: {error}"
+    i, swept, error = failed[0]
+    text = ", ".join(f"{k} = {_short(v)}" for k, v in swept.items())
+    return f"combination {i} ({text}): {error}"
 
 
 def _settings_file(where: str, folder: Path, name: Any) -> dict[str, Any]:

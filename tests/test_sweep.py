@@ -233,6 +233,16 @@ def test_an_invalid_grid_is_refused_before_any_work(archive, tmp_path, capsys, g
     assert "no-such.mcap" not in err and not out.exists()
 
 
+def test_values_valid_only_together_make_a_valid_grid(tmp_path):
+    """Combinations are judged, not each value on the base's other settings: window 5 is
+    invalid with the base's hampel_window 9, but every combination here is valid."""
+    grid = tmp_path / "g.toml"
+    grid.write_text("[grid]\nwindow = [5, 8]\nhampel_window = [3, 5]\n")
+    g = load_grid(grid)
+    got = [(s.swept["window"], s.swept["hampel_window"]) for s in g.settings]
+    assert got == [(5, 3), (5, 5), (8, 3), (8, 5)]
+
+
 def test_a_grid_can_start_from_a_settings_file(tmp_path):
     from pathlib import Path
 
