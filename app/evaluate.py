@@ -139,16 +139,30 @@ def hit_intensity(hit: Mapping[str, Any], robot: str = "THORMANG3") -> str:
     return str(hit.get("mode") or "hit")
 
 
-def score_recording(recording: Any, flags: np.ndarray, quiet: float = 0.3) -> dict[str, Any] | None:
+def scored_truths(recording: Any, truths: list[Any], ready_from: int) -> tuple[list[Any], int]:
+    """The `truths` a detector started on the file's first row can be scored on: contact
+    at or after cycle `ready_from` (its window filled; a hit before it cannot be flagged,
+    however good the detector), and how many came before."""
+    n = len(recording.t)
+    if n == 0:
+        return [], len(truths)
+    t_ready = float(recording.t[min(max(ready_from, 0), n - 1)])
+    scored = [h for h in truths if h.t_contact >= t_ready]
+    return scored, len(truths) - len(scored)
+
+
+def score_recording(
+    recording: Any, flags: np.ndarray, quiet: float = 0.3, ready_from: int = 0
+) -> dict[str, Any] | None:
     """Recall, latency and false alarms of `flags` `(T, n)` against the recording's hits
-    (`detector.scoring`, the quality campaign's metrics; truths from `hit_truths`), or None
-    without ground truth."""
+    (`detector.scoring`, the quality campaign's metrics; truths from `hit_truths`) that
+    came after cycle `ready_from` (`scored_truths`), or None without ground truth."""
     from detector.scoring import ScoringConfig, score_run, summarize
 
     if not recording.hits:
         return None
     ids = recording.joint_ids
-    truths = hit_truths(recording)
+    truths, early = scored_truths(recording, hit_truths(recording), ready_from)
     run = score_run(recording.t, flags, ids, truths, ScoringConfig(quiet=quiet))
     summary = _finite(summarize([run]).to_dict())
     per_hit = [
@@ -164,7 +178,8 @@ def score_recording(recording: Any, flags: np.ndarray, quiet: float = 0.3) -> di
     ]
     return {
         "hits": len(truths),
-        "missed_mallets": len(recording.hits) - len(truths),
+        "before_ready": early,
+        "missed_mallets": len(recording.hits) - len(truths) - early,
         "detected": sum(r.detected for r in run.hits),
         "recall": (sum(r.detected for r in run.hits) / len(truths)) if truths else None,
         "latency_median": summary["latency_median"],
@@ -346,7 +361,9 @@ def evaluate_recording(
             "flagged_cycles": int(series.collision.any(axis=1).sum()),
             "events": evs,
             "recorded": recorded,
-            "score": score_recording(rec, series.collision, options.get("quiet", 0.3)),
+            "score": score_recording(
+                rec, series.collision, options.get("quiet", 0.3), ready_from=cfg.window
+            ),
             "detect_seconds": detect_s,
         }
     )
@@ -401,14 +418,18 @@ def _print_report(report: Mapping[str, Any], out: TextIO) -> None:
     rec = report["recorded"]
     if rec is not None:
         same = "identical" if rec["identical"] else f"{rec['cycles_differing']} cycles differ"
-        print(f"  flags vs recorded: {same}", file=out)
+        start = rec["compared_from_cycle"]
+        since = f" from cycle {start} (a fresh detector is not ready before)" if start else ""
+        print(f"  flags vs recorded: {same}{since}", file=out)
     s = report["score"]
     if s is not None:
         lat = s["latency_median"]
         lat_text = "—" if lat is None else f"{lat * 1e3:.0f} ms"
         recall = "—" if s["recall"] is None else f"{s['recall']:.0%}"
+        early = s.get("before_ready", 0)
+        unscored = f" ({early} more before the detector was ready: not scored)" if early else ""
         print(
-            f"  hits {s['hits']}: recall {recall}, median latency {lat_text}, "
+            f"  hits {s['hits']}{unscored}: recall {recall}, median latency {lat_text}, "
             f"false alarms {s['false_alarms']}",
             file=out,
         )

@@ -154,7 +154,7 @@ def run_task(task: Task) -> TaskResult:
 
 
 def _run(task: Task) -> TaskResult:
-    from app.evaluate import detect_recording, hit_truths
+    from app.evaluate import detect_recording, hit_truths, scored_truths
     from app.sweep_grid import config_of
     from detector.scoring import ScoringConfig, event_onsets, score_run
 
@@ -176,7 +176,8 @@ def _run(task: Task) -> TaskResult:
             any_flag = np.asarray(flags.any(axis=1), dtype=bool)
             run = None
             if labelled:
-                run = score_run(rec.t, flags, rec.joint_ids, truths, ScoringConfig(quiet=quiet))
+                scored, _ = scored_truths(rec, truths, cfg.window)
+                run = score_run(rec.t, flags, rec.joint_ids, scored, ScoringConfig(quiet=quiet))
             onsets = int(event_onsets(rec.t, any_flag, quiet).size)
             scores.append(SettingScore(index, run, onsets, int(any_flag.sum())))
     except ValueError as e:  # e.g. a residual mode on a recording without a model

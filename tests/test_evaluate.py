@@ -119,6 +119,12 @@ def test_score_recording_uses_the_campaign_metrics():
     # A flag far from any hit is a false alarm.
     flags[50, 0] = True
     assert score_recording(rec, flags)["false_alarms"] == 1
+    # A hit before a fresh detector's window is filled cannot be flagged: not scored (a
+    # recording started just before a hit was reported as a miss).
+    k1 = int(np.searchsorted(rec.t, rec.hits[0]["t_contact"]))
+    early = score_recording(rec, rec.flags, ready_from=k1 + 1)
+    assert early["hits"] == 1 and early["before_ready"] == 1 and early["recall"] == 1.0
+    assert early["missed_mallets"] == 0
 
 
 def test_evaluate_recording_reproduces_recorded_flags_with_recorded_settings():

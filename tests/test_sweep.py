@@ -93,7 +93,7 @@ def test_sweep_reports_the_campaign_metrics_as_evaluate_scores_them(archive, two
     recs = [read_recording(r["file"]) for r in doc["recordings"]]
     for row in doc["settings"]:
         cfg = config_of(row["config"], 0.008)
-        scores = [score_recording(r, _flags(r, cfg)) for r in recs[:2]]
+        scores = [score_recording(r, _flags(r, cfg), ready_from=cfg.window) for r in recs[:2]]
         assert row["hits"] == sum(s["hits"] for s in scores) > 0
         assert row["detected"] == sum(s["detected"] for s in scores)
         assert row["false_alarms"] == sum(s["false_alarms"] for s in scores)
