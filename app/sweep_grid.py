@@ -2,7 +2,8 @@
 
     [sweep]            # optional
     base = "paper"     # what every setting starts from: "paper" (DetectorConfig()) or
-                       # "simulator" (the simulated robot's default, sim.robot.detector_calibration)
+                       # "simulator" (the simulated robot's default, as `serve` runs it:
+                       # sim.robot.detector_calibration(residual=True), mode "either")
     settings = "residual.toml"  # optional: a settings file's [detector] on top of the base
                        # (e.g. calibrated residual thresholds); relative to the grid's folder
     min_recall = 0.9   # the best setting: fewest false alarms/h among those with this recall
@@ -87,10 +88,10 @@ def base_config(base: str) -> Any:
     """The `DetectorConfig` a base names."""
     from detector import DetectorConfig
 
-    if base == "simulator":
+    if base == "simulator":  # what `serve` runs on the simulated robot, residual included
         from sim.robot import detector_calibration
 
-        return DetectorConfig().replace(**detector_calibration())
+        return DetectorConfig().replace(**detector_calibration(residual=True))
     return DetectorConfig()
 
 

@@ -41,7 +41,10 @@ def _grid(n: int, path: Path) -> Path:
     scales = [list(s) for s in SCALES]
     k = max(1, -(-n // 4))
     path.write_text(
-        '[sweep]\nbase = "simulator"\nmin_recall = 0.9\n[grid]\n'
+        # The conditions part of the simulator's default (the residual's model terms would
+        # be most of the work: this measures the sweep engine and the batch detector).
+        '[sweep]\nbase = "simulator"\nmin_recall = 0.9\n[detector]\nmode = "conditions"\n'
+        "[grid]\n"
         f"scale = {json.dumps(scales[:k])}\n"
         'fusion = ["majority", "all"]\nupdate = ["sliding", "block"]\n'
     )

@@ -233,6 +233,18 @@ def test_an_invalid_grid_is_refused_before_any_work(archive, tmp_path, capsys, g
     assert "no-such.mcap" not in err and not out.exists()
 
 
+def test_the_simulator_base_is_what_serve_runs_on_the_simulator(tmp_path):
+    """Residual included: a sweep's best.toml on this base must not downgrade the monitor."""
+    from sim.robot import detector_calibration
+
+    grid = tmp_path / "g.toml"
+    grid.write_text('[sweep]\nbase = "simulator"\n[grid]\nresidual_margin = [1.0, 1.2]\n')
+    (first, _) = load_grid(grid).settings
+    live = DetectorConfig().replace(**detector_calibration(residual=True))
+    assert first.config == {k: v for k, v in live.to_dict().items() if k != "dt"}
+    assert first.config["mode"] == "either" and first.config["residual_threshold"]
+
+
 def test_values_valid_only_together_make_a_valid_grid(tmp_path):
     """Combinations are judged, not each value on the base's other settings: window 5 is
     invalid with the base's hampel_window 9, but every combination here is valid."""
