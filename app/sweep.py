@@ -102,8 +102,10 @@ def make_tasks(grid: Any, paths: Sequence[str], chunk: int) -> list[Any]:
 
 def run_sweep(args: argparse.Namespace) -> int:
     """The `sweep` command; returns the exit code."""
+    from app.outputs import check_output_file
     from app.sweep_engine import Progress, run_dask, run_local
     from app.sweep_grid import MAX_CHUNK, GridError, auto_chunk, load_grid
+    from app.sweep_task import is_url
     from detector.segments import cores
 
     def fail(text: str) -> int:
@@ -119,7 +121,17 @@ def run_sweep(args: argparse.Namespace) -> int:
     workers = args.workers if args.workers is not None else cores()
     if args.cluster is None and not 1 <= workers <= 1024:
         return fail(f"--workers must be 1..1024, got {workers}")
+    try:
+        if args.json is not None:
+            check_output_file(args.json)
+        if args.report is not None and args.report.exists() and not args.report.is_dir():
+            raise ValueError(f"--report {args.report}: not a directory")
+    except ValueError as e:
+        return fail(f"{e}; nothing was run")
     paths = find_recordings(args.inputs)
+    gone = [str(p) for p in paths if not is_url(str(p)) and not Path(p).exists()]
+    if gone:
+        return fail(f"no such file or directory: {', '.join(gone)}; nothing was run")
     if not paths:
         return fail("no recordings found in " + ", ".join(map(str, args.inputs)))
     # On a cluster the sweep does not know its size before it connects: assume a few machines.
@@ -235,9 +247,9 @@ def _g(x: Any) -> str:
 
 
 def _write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    from app.outputs import write_text_atomic
+
+    write_text_atomic(path, text)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -395,3 +395,13 @@ def test_a_dask_worker_killed_mid_sweep_is_replaced_and_its_tasks_rerun(
     assert all(r.ok for r in results)
     doc = build_document(grid, paths, results)
     assert json.loads(json.dumps(doc["settings"])) == two_workers[1]["settings"]
+
+
+def test_a_missing_input_or_output_is_refused_before_any_work(archive, tmp_path, capsys):
+    grid = str(archive["grid"])
+    gone = tmp_path / "nosuchdir"
+    assert main(["sweep", str(gone), "--grid", grid]) == 2
+    err = capsys.readouterr().err
+    assert f"no such file or directory: {gone}" in err and "nothing was run" in err
+    assert main(["sweep", str(archive["free"]), "--grid", grid, "--json", str(tmp_path)]) == 2
+    assert "is a directory" in capsys.readouterr().err
