@@ -48,7 +48,7 @@ from app.view import view_frame
 from sim import HitCapacityError, HitSpec
 from sim.obstacles import MAX_OBSTACLES, ObstaclePose, ObstacleSpec
 from web.colors import Attention
-from web.protocol import JointMeta, ViewFrame
+from web.protocol import ACTING_CLIENT, JointMeta, ViewFrame
 
 __all__ = ["Session"]
 
@@ -72,6 +72,12 @@ class _Command:
     sender: Sender
     fn: Callable[[], Any]
     future: Future
+
+
+def _who(sender: Sender) -> Sender:
+    """`view:CLIENT` for an action of the 3D view's client CLIENT (`ACTING_CLIENT`)."""
+    client = ACTING_CLIENT.get()
+    return f"view:{client}" if sender == "view" and client is not None else sender
 
 
 class Session:
@@ -535,6 +541,7 @@ class Session:
 
     def stop_recording(self, *, sender: Sender = "view") -> dict[str, Any]:
         """End the file after this cycle and wait until it is finished; its status."""
+        sender = _who(sender)  # the file's last /operator message names it too
         self._call(
             "recording", {"action": "stop"}, lambda: self.recorder.stop(self._t, sender), sender
         )
@@ -633,6 +640,7 @@ class Session:
         """
         if not self.running:
             raise LoopNotRunning("the session loop is not running")
+        sender = _who(sender)
         fut: Future = Future()
         try:
             self._commands.put_nowait(_Command(kind, args, sender, fn, fut))

@@ -4,6 +4,8 @@ the Stop / Start buttons stop and start recordings (checked through the API and 
 
 from __future__ import annotations
 
+import re
+
 import httpx
 import playwright.sync_api as playwright_api
 import pytest
@@ -49,4 +51,5 @@ def test_the_indicator_and_the_buttons(setup):
     page.get_by_text(st["file"]).first.wait_for(state="visible", timeout=60_000)
     rec = read_recording(d / first)
     senders = [(o["args"].get("action"), o["sender"]) for o in rec.operator]
-    assert senders == [("start", "cli"), ("stop", "view")]
+    assert [a for a, _ in senders] == ["start", "stop"] and senders[0][1] == "cli"
+    assert re.fullmatch(r"view:\d+", senders[1][1]), senders  # which browser tab stopped it

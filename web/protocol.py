@@ -9,12 +9,18 @@ the problem; the viewer shows it to the operator and carries on.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from contextvars import ContextVar
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
 
 __all__ = ["JointMeta", "MonitorBackend", "ViewFrame"]
+
+
+#: The 3D view's client whose operator action is running (set by `panels.common.Guard`
+#: around it): the session logs the action's sender as `view:CLIENT`.
+ACTING_CLIENT: ContextVar[int | None] = ContextVar("jointguard_acting_client", default=None)
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ from typing import Any
 import viser
 
 from ..auth import Access
+from ..protocol import ACTING_CLIENT
 
 log = logging.getLogger("web")
 
@@ -50,6 +51,7 @@ class Guard:
             if on_error:
                 _safe(on_error)
             return False
+        acting = ACTING_CLIENT.set(self.client.client_id)
         try:
             action()
         except ValueError as e:
@@ -63,6 +65,8 @@ class Guard:
             if on_error:
                 _safe(on_error)
             return False
+        finally:
+            ACTING_CLIENT.reset(acting)
         if not quiet:
             notify(self.client, what, "done")
         return True
