@@ -268,6 +268,9 @@ class Session:
             "stream_dropped": self.stream.dropped,
             "recording": self.recorder.status(),
             **h,
+            # A replay's loop runs at its speed, or not at all while paused (the view's rate
+            # badge says so rather than "far behind").
+            **({"replay": self._source.transport()} if self._source.kind == "replay" else {}),
         }
 
     def robot(self) -> dict[str, Any]:

@@ -292,6 +292,11 @@ class ReplaySource:
 
     # -- reads (any thread) ----------------------------------------------------------------------
 
+    def transport(self) -> dict[str, Any]:
+        """`playing`, `speed` (× real time, or "max") and `ended`: what paces the loop."""
+        speed = "max" if math.isinf(self._speed) else self._speed
+        return {"playing": self._playing, "speed": speed, "ended": self._ended}
+
     def status(self) -> dict[str, Any]:
         """The `GET /api/replay` object (times in s of the recording's clock). After a
         seek, the cycle it goes to (delivered at the loop's next cycle)."""

@@ -140,6 +140,14 @@ def test_health_against_the_target_rate():
     assert "far behind" in behind and "#c8102e" in behind
     assert "as fast as possible" in health_html({"cycle_hz": 900.0, "control_dt": 0.008,
                                                  "fast": True})  # fmt: skip
+    # A replay: paused is not "far behind"; playing at 2× is on rate at 250 Hz.
+    paused = {"cycle_hz": 0.4, "control_dt": 0.008, "replay": {"playing": False, "speed": 1.0}}
+    assert "data-state='replay paused'" in health_html(paused)
+    assert "#c8102e" not in health_html(paused)
+    double = {"cycle_hz": 249.0, "control_dt": 0.008, "replay": {"playing": True, "speed": 2.0}}
+    assert "data-state='on rate'" in health_html(double) and "target 250 Hz" in health_html(double)
+    half = {"cycle_hz": 62.4, "control_dt": 0.008, "replay": {"playing": True, "speed": 0.5}}
+    assert "data-state='on rate'" in health_html(half)
 
 
 def test_planned_contact_is_never_red_and_held_links_are_tinted():

@@ -119,16 +119,28 @@ def legend_html() -> str:
 
 
 def health_html(health: Mapping[str, Any]) -> str:
-    """Loop rate against the target (1/control_dt), compute time, overruns, errors;
-    green when on rate, amber/red when behind."""
+    """Loop rate against the target (1/control_dt; × a replay's speed), compute time,
+    overruns, errors; green when on rate, amber/red when behind, grey while a replay is
+    paused or ended."""
     if not health:
         return "<div>loop health: no data yet</div>"
     dt = health.get("control_dt")
     target = 1.0 / float(dt) if dt else None
     hz = health.get("cycle_hz")
     fast = bool(health.get("fast"))
+    replay = health.get("replay")
+    idle = None  # a replay that is not playing: the loop waits, by design
+    if isinstance(replay, Mapping):
+        if not replay.get("playing"):
+            idle = "replay ended" if replay.get("ended") else "replay paused"
+        elif replay.get("speed") == "max":
+            fast = True
+        elif target and isinstance(replay.get("speed"), int | float):
+            target *= float(replay["speed"])  # the recording's rate × the replay's speed
     ratio = (float(hz) / target) if (hz and target) else None
-    if fast or ratio is None:
+    if idle is not None:
+        colour, word = "#5f6b7a", idle
+    elif fast or ratio is None:
         colour, word = "#2f5f8f", "as fast as possible" if fast else "starting"
     elif ratio >= 0.97:
         colour, word = "#1b7f3b", "on rate"
