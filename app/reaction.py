@@ -95,6 +95,11 @@ class Reaction:
         return {c: tuple(self._names[m]) for c, m in zip(self._chains, self._membership)}
 
     @property
+    def chains_held(self) -> bool:
+        """Some chain is held now (a hold, or everything under a latched stop)."""
+        return bool(self._held_chains.any())
+
+    @property
     def held(self) -> np.ndarray:
         """`(n,)` bool: joints being held now (read-only view)."""
         return self._held
@@ -111,6 +116,17 @@ class Reaction:
             self.last_cleared = t
         self.latched = False
         self.stop_cause = None
+
+    def release_holds(self) -> None:
+        """Drop every chain hold at once (a latched stop stays): a replay's seek or wrap,
+        after which the holds of another pass of the recording mean nothing."""
+        if self.latched:
+            return
+        self._held_chains = np.zeros_like(self._held_chains)
+        self._held = np.zeros_like(self._held)
+        self._last_flag[:] = -np.inf
+        self._chain_since[:] = np.nan
+        self._chain_joints = [()] * len(self._chains)
 
     def status(self) -> dict[str, object]:
         """JSON-able: `latched`, `stop` ({t, joints} or None), `held` (joint names),

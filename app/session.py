@@ -747,6 +747,9 @@ class Session:
         if getattr(s, "restart", False):  # a replay's seek or wrap: a fresh detector from here
             self._det.reset()
             self._attention.reset()
+            if self._reaction.chains_held:
+                self._reaction.release_holds()  # holds of another pass (a latched stop stays)
+                self._reaction_status = self._reaction.status()
         recorded = getattr(s, "settings", None)  # a replay: settings its recording changed to
         if recorded is not None and not self._operator_config:
             cfg = self._cfg.replace(**recorded)

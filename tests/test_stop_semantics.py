@@ -44,6 +44,20 @@ def test_hold_policy_status_says_which_chain_holds_since_when():
     assert r.status()["chains"] == {} and r.status()["held"] == []
 
 
+def test_a_replay_seek_releases_holds_but_not_a_latched_stop():
+    r = Reaction(["r_arm_wr_p", "head_y"], "hold", hold_time=5.0)
+    r.update(1.0, np.array([True, False]))
+    assert r.chains_held
+    r.release_holds()
+    assert not r.chains_held and r.status()["chains"] == {} and not r.held.any()
+    r.update(1.1, np.array([False, False]))  # the earlier flag does not bring it back
+    assert not r.chains_held
+    r.set_policy("stop")
+    r.update(2.0, np.array([False, True]))
+    r.release_holds()
+    assert r.latched and r.held.all() and r.status()["stop"]["joints"] == ["head_y"]
+
+
 @pytest.fixture(scope="module")
 def session():
     settings = AppSettings(fast=True, seed=3, detector={"floor": detector_calibration()["floor"]})
