@@ -48,6 +48,11 @@ def test_the_timeline_steps_plays_pauses_and_jumps_to_a_hit(tmp_path):
             page.goto(srv.view_url)
             page.get_by_text("hit markers:").first.wait_for(state="visible", timeout=60_000)
             assert page.get_by_text(f"hit {marker['hit_id']} · r_arm_wr_p_link").first.is_visible()
+            # The timeline sits under the status, above the tabs (not below the sim's
+            # controls, which refuse a replay).
+            play = page.get_by_role("button", name="Play", exact=True).bounding_box()
+            tab = page.get_by_role("tab", name="Control").bounding_box()
+            assert play and tab and play["y"] < tab["y"], (play, tab)
 
             before = status()["cycle"]
             page.get_by_role("button", name="Step", exact=True).click()

@@ -89,8 +89,10 @@ class Viewer:
         if first is not None:  # events before the view started are history, not news
             self._watcher.new_joints(first.events)
         self._shared = SharedPanels(server.gui, joints, self.cfg)
-        # The timeline, only while replaying a recording (None otherwise).
-        self._replay = ReplayPanel.maybe(server.gui, self._b, self._access, joints)
+        # The timeline, only while replaying a recording (None otherwise): right under the
+        # status, above the tabs (the sim's controls there refuse a replay anyway).
+        after = self._shared.status.order + 0.5
+        self._replay = ReplayPanel.maybe(server.gui, self._b, self._access, joints, after)
         self._obstacles = ObstacleView(
             server, self._b, self._shared.obstacles_tab, self._shared.status
         )

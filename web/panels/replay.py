@@ -80,13 +80,14 @@ class ReplayPanel:
         access: Access,
         joints: Sequence[JointMeta],
         status: Mapping[str, Any],
+        order: float | None = None,
     ) -> None:
         self._b = backend
         self._access = access
         self._joints = list(joints)
         self._markers = list(status["hits"])
         self._last: dict[str, Any] = {}
-        self.folder = gui.add_folder("Replay")
+        self.folder = gui.add_folder("Replay", order=order)
         with self.folder:
             self._status = gui.add_markdown(status_text(status))
             self._play = gui.add_button("Play", hint="play from here (from the start if ended)")
@@ -119,8 +120,15 @@ class ReplayPanel:
 
     @classmethod
     def maybe(
-        cls, gui: viser.GuiApi, backend: MonitorBackend, access: Access, joints: Sequence[JointMeta]
+        cls,
+        gui: viser.GuiApi,
+        backend: MonitorBackend,
+        access: Access,
+        joints: Sequence[JointMeta],
+        order: float | None = None,
     ) -> ReplayPanel | None:
+        """The panel while replaying a recording (None otherwise), at `order` in the
+        control panel (the viewer puts it right under the status)."""
         status_of: Callable[[], Mapping[str, Any]] | None = getattr(backend, "replay_status", None)
         if status_of is None:
             return None
@@ -128,7 +136,7 @@ class ReplayPanel:
             status = status_of()
         except ValueError:  # not a replay
             return None
-        return cls(gui, backend, access, joints, status)
+        return cls(gui, backend, access, joints, status, order)
 
     # -- actions (viser's callback threads) ------------------------------------------------------
 
