@@ -133,3 +133,14 @@ def test_a_robot_that_is_not_ours_replays_without_a_model():
     src = ReplaySource(r)
     assert src.model is None and src.links == ()
     assert src.next_cycle().qpos is None
+
+
+@pytest.mark.parametrize("text", ["inf", "Infinity", "nan"])
+def test_serve_speed_inf_is_refused_in_favour_of_max(text):
+    import argparse
+
+    from app.replay import open_replay
+
+    args = argparse.Namespace(speed=text, replay="unused.mcap")
+    with pytest.raises(ValueError, match="'max' plays as fast as possible"):
+        open_replay(args)
