@@ -125,17 +125,11 @@ def hit_intensity(hit: Mapping[str, Any], robot: str = "THORMANG3") -> str:
     if hit.get("intensity"):
         return str(hit["intensity"])
     if robot == "THORMANG3":
-        from sim import INTENSITY_IMPULSE, INTENSITY_SPEED
+        from sim import intensity_of
 
-        mode = hit.get("mode")
-        table, value = (
-            (INTENSITY_SPEED, hit.get("speed"))
-            if mode == "mallet"
-            else (INTENSITY_IMPULSE, hit.get("target_impulse"))
-        )
-        for name, preset in table.items():
-            if isinstance(value, int | float) and math.isclose(value, preset, rel_tol=1e-9):
-                return name
+        preset = intensity_of(hit)
+        if preset is not None:
+            return preset
     return str(hit.get("mode") or "hit")
 
 

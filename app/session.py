@@ -254,6 +254,7 @@ class Session:
 
     def health(self) -> dict[str, Any]:
         h = self.health_stats.snapshot()
+        transport = getattr(self._source, "transport", None)  # a replay's
         return {
             "status": "ok" if self.running else "stopped",
             "source": self._source.kind,
@@ -270,7 +271,7 @@ class Session:
             **h,
             # A replay's loop runs at its speed, or not at all while paused (the view's rate
             # badge says so rather than "far behind").
-            **({"replay": self._source.transport()} if self._source.kind == "replay" else {}),
+            **({"replay": transport()} if transport is not None else {}),
         }
 
     def robot(self) -> dict[str, Any]:

@@ -144,7 +144,8 @@ class ReplaySource:
         self._steps = 0 if playing else 1  # cycles to deliver while paused (the first frame)
         self._restart = True
         self._ended = False
-        self._markers = tuple(_marker(h) for h in rec.hits if _marker(h) is not None)
+        ours = rec.robot == "THORMANG3"
+        self._markers = tuple(m for h in rec.hits if (m := _marker(h, ours)) is not None)
         self._phase_row = phase_row(rec)
         self._change_rows, self._changes = _settings_changes(rec, self._t, self.detector_defaults)
         if not self.has_dynamics:
@@ -378,8 +379,9 @@ def phase_row(rec: Recording) -> int:
     return row if row else -1
 
 
-def _marker(hit: Mapping[str, Any]) -> dict[str, Any] | None:
-    """A hit on the timeline: at its first contact (or its launch, for a mallet that missed)."""
+def _marker(hit: Mapping[str, Any], simulated: bool) -> dict[str, Any] | None:
+    """A hit on the timeline: at its first contact (or its launch, for a mallet that missed);
+    `simulated`: our simulator's hit, whose preset its speed or impulse tells."""
     t = hit.get("t_contact")
     if t is None:
         t = hit.get("t_launch")
@@ -390,8 +392,14 @@ def _marker(hit: Mapping[str, Any]) -> dict[str, Any] | None:
         "link": hit.get("link"),
         "t": float(t),
         "contact": hit.get("t_contact") is not None,
-        "intensity": hit.get("intensity"),
+        "intensity": _intensity(hit) if simulated else hit.get("intensity"),
     }
+
+
+def _intensity(hit: Mapping[str, Any]) -> str | None:
+    from sim import intensity_of
+
+    return intensity_of(hit)
 
 
 def _qpos_source(

@@ -20,6 +20,7 @@ from .mallet import (
     MAX_PENDING_HITS,
     HitCapacityError,
     HitRecord,
+    intensity_of,
 )
 from .model import build_mjcf, build_model
 from .robot import JOINTS, JointInfo, joint_by_id, joint_by_name
@@ -45,6 +46,7 @@ __all__ = [
     "Simulator",
     "build_mjcf",
     "build_model",
+    "intensity_of",
     "joint_by_id",
     "joint_by_name",
     "robot",

@@ -19,8 +19,9 @@ see :data:`INTENSITY_SPEED`, :data:`INTENSITY_IMPULSE`.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import mujoco
 import numpy as np
@@ -35,6 +36,25 @@ HitStatus = Literal["pending", "flying", "contact", "done", "missed"]
 
 INTENSITY_SPEED: dict[Intensity, float] = {"light": 1.0, "medium": 2.0, "hard": 4.0}
 INTENSITY_IMPULSE: dict[Intensity, float] = {"light": 0.6, "medium": 1.2, "hard": 2.4}
+
+
+def intensity_of(hit: Mapping[str, Any]) -> str | None:
+    """The preset a recorded hit (`GET /api/hits` object) was: the intensity it names, else
+    the one its mallet speed (mode "mallet") or pulse impulse matches; None for a hit
+    given by speed or impulse alone."""
+    if hit.get("intensity"):
+        return str(hit["intensity"])
+    table, value = (
+        (INTENSITY_SPEED, hit.get("speed"))
+        if hit.get("mode") == "mallet"
+        else (INTENSITY_IMPULSE, hit.get("target_impulse"))
+    )
+    for name, preset in table.items():
+        if isinstance(value, int | float) and math.isclose(value, preset, rel_tol=1e-9):
+            return name
+    return None
+
+
 STANDOFF = 0.03  # m between the face and the point at launch
 MISS_AFTER = 0.5  # s
 CONTACT_GAP_STEPS = 3

@@ -13,6 +13,7 @@ from polling import wait_for
 from replay_helpers import sim_recording, sim_run
 
 from app.api import create_app
+from app.evaluate import hit_intensity
 from app.session import Session
 from app.settings import AppSettings
 from detector import DetectorConfig, detect
@@ -152,6 +153,9 @@ def test_get_replay_describes_the_timeline(rec, replay):
     assert st["start"] == pytest.approx(rec.t[0]) and st["end"] == pytest.approx(rec.t[-1])
     assert st["duration"] == pytest.approx(rec.duration) and not st["playing"]
     assert [m["t"] for m in st["hits"]] == [h["t_contact"] for h in rec.hits]
+    # The preset each recorded mallet speed matches (the records hold the speed only).
+    assert all(m["intensity"] in ("light", "medium", "hard") for m in st["hits"]), st["hits"]
+    assert [m["intensity"] for m in st["hits"]] == [hit_intensity(h) for h in rec.hits]
     assert st["recorded_flags"] is True
 
 
