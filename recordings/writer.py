@@ -135,7 +135,7 @@ class RecordingWriter:
         """s of session time from the first to the last cycle written."""
         if self.t_first is None or self.t_last is None:
             return 0.0
-        return self.t_last - self.t_first
+        return round(self.t_last - self.t_first, 9)  # ns: no 0.015999999999998238 s
 
     def status(self) -> dict[str, Any]:
         """`{file, active, duration (s), bytes, cycles, dropped, complete, error}` (JSON-safe)."""
