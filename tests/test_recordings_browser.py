@@ -39,12 +39,17 @@ def test_the_indicator_and_the_buttons(setup):
     first = api.get("/api/recording").json()["file"]
     page.get_by_text(first).first.wait_for(state="visible", timeout=90_000)
     assert page.get_by_text("REC").first.is_visible()
-    page.get_by_role("button", name="Stop recording").click()
+    start = page.get_by_role("button", name="Start recording")
+    stop = page.get_by_role("button", name="Stop recording")
+    # Only what can be done now is offered: Stop while recording, Start once idle.
+    wait_for(lambda: start.is_disabled() and stop.is_enabled(), timeout=30, what="Start off")
+    stop.click()
     st = wait_for(lambda: (s := api.get("/api/recording").json())["complete"] and s,
                   timeout=60, what="the recording stopped by the button")  # fmt: skip
     assert not st["active"] and st["file"] == first
     page.get_by_text("Recording: off").first.wait_for(state="visible", timeout=60_000)
-    page.get_by_role("button", name="Start recording").click()
+    wait_for(lambda: start.is_enabled() and stop.is_disabled(), timeout=30, what="Stop off")
+    start.click()
     st = wait_for(lambda: (s := api.get("/api/recording").json())["active"] and s,
                   timeout=60, what="a recording started by the button")  # fmt: skip
     assert st["file"] != first

@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,6 +37,7 @@ class _Client:
     settings: SettingsPanel
     unlock: list  # token input widgets (empty without a token)
     log: EventLogWindow | None = None  # the wide event log, while open
+    recording: RecordingControls | None = None  # Start/Stop (a backend that records)
 
 
 class Viewer:
@@ -185,9 +187,11 @@ class Viewer:
             fr = self._b.latest()
             log.open(fr.events if fr else (), fr.hits if fr else (), fr.contacts if fr else ())
 
+        recording = None
         if hasattr(self._b, "start_recording"):
             with self._shared.recording_folder:
-                RecordingControls(client.gui, guard, self._b)
+                recording = RecordingControls(client.gui, guard, self._b)
+            recording.show(_recording_active(f))
         with self._shared.control_tab:
             controls = ControlPanel(
                 client.gui,
@@ -210,7 +214,9 @@ class Viewer:
         controls.show_stop(bool(f is not None and f.stop_latched))
         self._obstacles.connect(client, guard, locked=locked)
         with self._clients_lock:
-            self._clients[client.client_id] = _Client(guard, controls, settings, unlock, log)
+            self._clients[client.client_id] = _Client(
+                guard, controls, settings, unlock, log, recording
+            )
 
     def _unlock(self, client: viser.ClientHandle, token: str) -> None:
         if not self._access.try_unlock(client.client_id, token.strip()):
@@ -281,7 +287,7 @@ class Viewer:
         panel_dt, plot_dt = 1.0 / self.cfg.panel_hz, 1.0 / self.cfg.plot_hz
         next_pose = next_panel = next_plot = 0.0
         last_config: dict | None = None
-        last_stop = False
+        last_stop = last_rec = False
         last_motion: str | None = None
         while not self._stop.is_set():
             now = time.monotonic()
@@ -299,6 +305,9 @@ class Viewer:
                     self._safe(self._obstacles.update, f)
                     if self._replay is not None:
                         self._safe(self._replay.update, f)
+                    if _recording_active(f) != last_rec:
+                        last_rec = _recording_active(f)
+                        self._safe(self._show_recording, last_rec)
                     if f.stop_latched != last_stop:
                         last_stop = f.stop_latched
                         self._safe(self._show_stop, last_stop)
@@ -345,6 +354,13 @@ class Viewer:
             clients = list(self._clients.values())
         for c in clients:
             c.controls.show_stop(latched)
+
+    def _show_recording(self, active: bool) -> None:
+        with self._clients_lock:
+            clients = list(self._clients.values())
+        for c in clients:
+            if c.recording is not None:
+                c.recording.show(active)
 
     def _show_motion(self, motion: str | None) -> None:
         with self._clients_lock:
@@ -402,3 +418,8 @@ def _refuse_share(server: viser.ViserServer) -> None:
         server._websock_server.unregister_handler(_messages.ShareUrlRequest)
     except Exception:  # private API moved: the instance override above still refuses
         log.debug("could not unregister the share handler", exc_info=True)
+
+
+def _recording_active(f: ViewFrame | None) -> bool:
+    rec = None if f is None else f.health.get("recording")
+    return bool(isinstance(rec, Mapping) and rec.get("active"))

@@ -81,3 +81,8 @@ class RecordingControls:
 
         self.start.on_click(start)
         self.stop.on_click(stop)
+        self.show(False)
+
+    def show(self, active: bool) -> None:
+        """Offer what can be done now: Start while idle, Stop while recording."""
+        self.start.disabled, self.stop.disabled = active, not active
