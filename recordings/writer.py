@@ -15,6 +15,7 @@ A cycle is duck-typed (see `CycleLike`): `app.cycle.Cycle` is one.
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import time
 from collections import deque
@@ -30,6 +31,9 @@ from .info import CycleLike, SessionInfo, WriterConfig, session_metadata
 __all__ = ["CycleLike", "RecordingWriter", "SessionInfo", "WriterConfig", "session_metadata"]
 
 log = logging.getLogger(__name__)
+
+
+_GONE = "the file was deleted while being recorded: what was written is lost"
 
 
 class RecordingWriter:
@@ -77,6 +81,7 @@ class RecordingWriter:
         self.error: str | None = None
         self.cpu_time = 0.0  # s of CPU the writer thread has used (updated at each flush)
         self.complete = False  # finished with a summary and index
+        self._file: IO[bytes] | None = None
         self.start_wall_ns = time.time_ns()
         self._done = threading.Event()
 
@@ -156,12 +161,15 @@ class RecordingWriter:
     def _run(self) -> None:
         f = None
         try:
-            f = self._open()
+            f = self._file = self._open()
             self._session = McapEncoder(f, self.info, self.cfg, self.start_wall_ns)
             self._loop(self._session)
             self._session.finish()
             self.cpu_time = time.thread_time()
-            self.complete = True
+            if self._unlinked():  # written to the end, into a file no one can open
+                self.error = _GONE
+            else:
+                self.complete = True
         except Exception as e:
             self.error = f"{type(e).__name__}: {e}"
             log.exception("recording %s failed", self.name)
@@ -179,6 +187,16 @@ class RecordingWriter:
                     except OSError:
                         log.exception("closing %s", self.name)
             self._done.set()
+
+    def _unlinked(self) -> bool:
+        """The file being written was deleted (or its directory was)."""
+        f = self._file
+        if self.path is None or f is None:
+            return False
+        try:
+            return os.fstat(f.fileno()).st_nlink == 0
+        except (OSError, ValueError, AttributeError):  # not a real file (tests' stand-ins)
+            return False
 
     def _open(self) -> IO[bytes]:
         if self.path is None:
@@ -224,6 +242,8 @@ class RecordingWriter:
                 fs.flush()
                 self.bytes = fs.tell()
                 self.cpu_time = time.thread_time()
+                if self.error is None and self._unlinked():
+                    self.error = _GONE
             if stopping and not self._cycles and not self._actions:
                 return
             if not busy:

@@ -146,3 +146,19 @@ def test_the_list_is_newest_first_within_a_second_too(tmp_path):
         "jointguard-20261214T101459Z-10.mcap",
         "copied.mcap",
     ]
+
+
+def test_a_recording_deleted_while_written_is_reported_not_complete(tmp_path):
+    from polling import wait_for
+
+    from app.session import Session
+    from app.settings import AppSettings
+
+    with Session(AppSettings(fast=True, headless=True, record_dir=tmp_path)) as s:
+        first = s.start_recording(sender="test")["file"]
+        wait_for(lambda: s.recording_status()["bytes"] > 0, what="a first flush")
+        (tmp_path / first).unlink()
+        wait_for(lambda: s.recording_status()["error"] is not None, what="the loss noticed")
+        assert "deleted" in s.recording_status()["error"]
+        st = s.stop_recording(sender="test")
+    assert not st["complete"] and "deleted" in st["error"]
