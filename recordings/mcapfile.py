@@ -29,6 +29,10 @@ class RawRecording:
     attachments: dict[str, bytes] = field(default_factory=dict)
     complete: bool = False
     cut: str | None = None  # why reading stopped early
+    # Chunks whose data could not be read (their messages are lost; reading went on after
+    # them), and whether the file ends as a finished one does (damage, not a killed writer).
+    damaged: list[str] = field(default_factory=list)
+    finished: bool = False
 
 
 def read_raw(path: str | Path) -> RawRecording:
@@ -38,7 +42,8 @@ def read_raw(path: str | Path) -> RawRecording:
     decompressed chunks in one loop: the library's per-record objects cost about ten
     times more on a long file. Schema, channel, metadata and attachment records are
     parsed by the `mcap` library. A record that runs past the end of the file (a
-    killed writer) ends the read: `complete` is False and `cut` says where.
+    killed writer) ends the read: `complete` is False and `cut` says where. A chunk whose
+    data does not decompress or parse is skipped (`damaged`), the read going on after it.
 
     Raises `RecordingError` for a missing, empty or non-MCAP file.
     """
@@ -58,9 +63,10 @@ def read_raw(path: str | Path) -> RawRecording:
     from mcap.exceptions import McapError
 
     raw = RawRecording(path)
+    raw.finished = len(data) >= 2 * len(MAGIC) and data.endswith(MAGIC)
     try:
         _records(data, len(MAGIC), len(data), raw, {}, {}, top=True)
-    except (McapError, ValueError, struct.error, EOFError, MemoryError) as e:
+    except (McapError, ValueError, struct.error, EOFError, MemoryError, UnicodeError) as e:
         raw.complete = False
         raw.cut = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
     if not raw.complete and raw.cut is None:
@@ -100,8 +106,12 @@ def _records(
             if topic is not None:
                 messages[topic].append((log_time, buf[body + 22 : nxt]))
         elif op == _OP_CHUNK and top:
-            inner = _chunk_data(buf, body, nxt, off)
-            _records(inner, 0, len(inner), raw, schemas, channels, False)
+            try:
+                inner = _chunk_data(buf, body, nxt, off)
+                _records(inner, 0, len(inner), raw, schemas, channels, False)
+            except (ValueError, struct.error, EOFError, UnicodeError) as e:
+                # Its frame is whole (its length led here): the next record is intact.
+                raw.damaged.append(f"chunk at byte {off}: {e}")
             topic_of = {cid: ch.topic for cid, ch in channels.items()}
         elif op in (_OP_SCHEMA, _OP_CHANNEL, _OP_METADATA, _OP_ATTACHMENT):
             sub = ReadDataStream(BytesIO(buf[body:nxt]))

@@ -42,15 +42,23 @@ def read_recording(path: str | Path) -> Recording:
     """
     raw = read_raw(path)
     p = raw.path
+    how = "damaged" if raw.finished else "cut short"  # a finished file's end is intact
     if not raw.complete and not raw.messages.get(S.TOPIC_STATES):
-        raise RecordingError(p, f"cut short before any {S.TOPIC_STATES} message ({raw.cut})")
+        raise RecordingError(p, f"{how} before any {S.TOPIC_STATES} message ({raw.cut})")
     if S.METADATA_SESSION not in raw.metadata and S.TOPIC_DETECTOR not in raw.encodings:
         raise NotJointguard(
             p, "not a jointguard recording (no 'session' metadata, no /detector): a robot bag?"
         )
     notes: list[str] = []
-    if not raw.complete:
+    if not raw.complete and raw.finished:
+        notes.append(f"damaged file (it was finished): read up to the damage ({raw.cut})")
+    elif not raw.complete:
         notes.append(f"unfinished file (no summary): read up to the cut ({raw.cut})")
+    if raw.damaged:
+        which = "; ".join(raw.damaged[:3]) + (" ..." if len(raw.damaged) > 3 else "")
+        notes.append(
+            f"damaged file: {len(raw.damaged)} chunk(s) unreadable, their messages lost ({which})"
+        )
     if "recovery" in raw.metadata:
         rec = raw.metadata["recovery"]
         notes.append(f"recovered from {rec.get('from', '?')} (cut: {rec.get('cut') or 'none'})")

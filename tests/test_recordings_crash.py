@@ -101,10 +101,12 @@ def test_recover_writes_an_indexed_file_with_the_same_data(killed, tmp_path):
 # -- bad files ---------------------------------------------------------------------------------
 
 
-def _ours(path: Path, states: list[bytes], events: list[bytes] = ()) -> Path:
+def _ours(
+    path: Path, states: list[bytes], events: list[bytes] = (), chunk_size: int = 1024 * 1024
+) -> Path:
     """A small file laid out like ours, with the payloads given."""
     with open(path, "wb") as f:
-        w = Writer(f)
+        w = Writer(f, chunk_size=chunk_size)
         w.start(profile="ros2", library="test")
         sid = w.register_schema(S.JOINT_STATE_TYPE, "ros2msg", S.JOINT_STATE_SCHEMA.encode())
         js = w.register_channel(S.TOPIC_STATES, "cdr", sid)
@@ -155,6 +157,25 @@ def test_a_truncated_file_reads_up_to_the_cut_or_says_it_has_nothing(tmp_path):
     early.write_bytes(full[:300])  # inside the schemas: before any message
     with pytest.raises(RecordingError, match="cut short"):
         read_recording(early)
+
+
+def test_a_damaged_chunk_is_skipped_and_named_not_taken_for_a_cut(tmp_path):
+    from mcap.reader import make_reader
+
+    path = _ours(tmp_path / "d.mcap", [_state(k) for k in range(1, 400)], chunk_size=4096)
+    with path.open("rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    assert len(chunks) >= 4
+    mid = chunks[len(chunks) // 2]
+    data = bytearray(path.read_bytes())
+    a = mid.chunk_start_offset + mid.chunk_length // 2  # inside its compressed records
+    data[a : a + 64] = bytes(64)
+    path.write_bytes(bytes(data))
+    rec = read_recording(path)
+    assert 0 < rec.n_cycles < 399 and rec.t[-1] == pytest.approx(399 * 0.008)  # read past it
+    note = next(n for n in rec.notes if "damaged" in n)
+    assert "1 chunk(s) unreadable" in note and str(mid.chunk_start_offset) in note
+    assert not any("unfinished" in n for n in rec.notes)
 
 
 def test_missing_garbage_json_and_garbage_cdr(tmp_path):
