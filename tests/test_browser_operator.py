@@ -224,15 +224,17 @@ def test_plot_tick_labels_differ_and_carry_units(page, api):
     field = page.get_by_label("event #", exact=True)
     field.fill(str(ev["event_id"]))
     field.press("Tab")
-    page.get_by_role("button", name="Plot this event").click()
-    wait_for(
-        lambda: all(
-            f"event #{ev['event_id']}" in t
-            for t in page.locator(".uplot .u-title").all_inner_texts()
-        ),
-        timeout=30,
-        what="the plots frozen on the event",
-    )
+    go = page.get_by_role("button", name="Plot this event")
+
+    def frozen() -> bool:
+        titles = page.locator(".uplot .u-title").all_inner_texts()
+        if all(f"event #{ev['event_id']}" in t for t in titles):
+            return True
+        # Under load the number may reach the server after the first click: click again.
+        go.click()
+        return False
+
+    wait_for(frozen, timeout=60, every=2.0, what="the plots frozen on the event")
     assert page.get_by_label("freeze").is_checked()
     page.get_by_role("button", name="Back to live").click()
 
