@@ -56,6 +56,13 @@ def intensity_of(hit: Mapping[str, Any]) -> str | None:
 
 
 STANDOFF = 0.03  # m between the face and the point at launch
+#: m of free space the mallet's head must have at launch; where it would start inside or
+#: against a link (a click on a link beside another, seen along the camera's ray), it
+#: starts farther back along its line, in steps of CLEAR_STEP, up to CLEAR_MAX: a head
+#: launched interpenetrating a link is thrown out with kilonewtons (false ground truth).
+CLEARANCE = 0.002
+CLEAR_STEP = 0.01
+CLEAR_MAX = 0.3
 MISS_AFTER = 0.5  # s
 CONTACT_GAP_STEPS = 3
 LEAVE_TIME = 0.1  # s of flight after contact before parking
@@ -163,6 +170,8 @@ class HitManager:
             mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, model.geom_bodyid[g]) or ""
             for g in range(model.ngeom)
         ]
+        # What a head can strike (the robot's links): checked for clearance at launch.
+        self._struck = np.flatnonzero((model.geom_conaffinity & 2) != 0)
         self._force6 = np.zeros(6)
         self._pulse_bodies: set[int] = set()
         self._next_id = 1
@@ -346,14 +355,34 @@ class HitManager:
         vec = np.asarray(rec.direction)
         start = np.asarray(rec.point) - vec * (_model.MALLET_HALF_LENGTH + STANDOFF)
         qa, va = self.mallet_qadr[index], self.mallet_vadr[index]
-        d.qpos[qa : qa + 3] = start
         d.qpos[qa + 3 : qa + 7] = mat_to_quat(frame_from_z(vec))
+        d.qpos[qa : qa + 3] = self._clear_start(index, start, vec)
         d.qvel[va : va + 3] = rec.speed * vec
         d.qvel[va + 3 : va + 6] = 0.0
         m.geom_contype[self.mallet_geom[index]] = 2
         self.mallet_busy[index] = True
         rec.t_launch, rec.status = now, "flying"
         self.flights.append(_Flight(rec, index))
+
+    def _clear_start(self, index: int, start: np.ndarray, vec: np.ndarray) -> np.ndarray:
+        """The launch position (world, m) nearest `start` on the line back along `vec`
+        where mallet `index`'s head (oriented already) is `CLEARANCE` clear of every
+        link; `start` moved back by at most `CLEAR_MAX`."""
+        m, d = self.m, self.d
+        qa, g = self.mallet_qadr[index], int(self.mallet_geom[index])
+        pos = start
+        for back in np.arange(0.0, CLEAR_MAX + 1e-9, CLEAR_STEP):
+            pos = start - back * vec
+            d.qpos[qa : qa + 3] = pos
+            mujoco.mj_kinematics(m, d)  # the head's pose there (the robot's is unchanged)
+            near = self._struck[
+                np.linalg.norm(d.geom_xpos[self._struck] - d.geom_xpos[g], axis=1)
+                < m.geom_rbound[self._struck] + m.geom_rbound[g] + CLEARANCE
+            ]
+            if all(mujoco.mj_geomDistance(m, d, g, int(o), CLEARANCE, None) >= CLEARANCE
+                   for o in near):  # fmt: skip
+                return pos
+        return pos
 
     def _launch_pulse(self, rec: HitRecord, now: float) -> None:
         dt = self.m.opt.timestep

@@ -162,3 +162,20 @@ def test_bad_hits_raise_naming_the_problem(kwargs, message):
         s.hit(**kwargs)
     assert s.hits == []
     s.step()  # still runs
+
+
+def test_a_head_that_would_start_inside_a_neighbour_starts_clear_of_it():
+    """A click on the left wrist seen from the side: 30 mm before the point, the 64 mm head
+    overlapped the elbow, was thrown out with 18 kN and struck three links at once."""
+    sim = Simulator(SimConfig(seed=1))
+    for _ in range(40):
+        sim.step()
+    link, vec = "l_arm_wr_r_link", np.array([0.0, -1.0, 0.0])
+    body = sim.model.body(link).id
+    point = sim._hits._ray_to_link(sim.data.xpos[body], vec, body)
+    hid = sim.hit(link, intensity="hard", point=point, direction=vec)
+    for _ in range(60):
+        sim.step()
+    rec = next(h for h in sim.hits if h.hit_id == hid)
+    assert rec.t_contact is not None and rec.t_contact > rec.t_launch  # it flew first
+    assert rec.peak_force < 3000.0 and rec.contact_links[0] == link, rec
