@@ -47,6 +47,7 @@ from app.validate import (
 from app.view import view_frame
 from sim import HitCapacityError, HitSpec
 from sim.obstacles import MAX_OBSTACLES, ObstaclePose, ObstacleSpec
+from sim.obstacles_overlap import ObstacleOverlapError
 from web.colors import Attention
 from web.protocol import ACTING_CLIENT, JointMeta, ViewFrame
 
@@ -377,6 +378,8 @@ class Session:
         def apply() -> dict[str, Any]:
             try:
                 oid = controls.add_obstacle(spec)
+            except ObstacleOverlapError as e:  # inside a link, as the robot stands now
+                raise InvalidInput("position", str(e)) from None
             except ValueError as e:  # the pool is full (it filled while this was queued)
                 raise NotAvailable(str(e)) from None
             return self._obstacle_applied(oid)
@@ -397,6 +400,8 @@ class Session:
                 controls.move_obstacle(oid, pose)
             except KeyError as e:
                 raise ObstacleNotFound("id", str(e.args[0])) from None
+            except ObstacleOverlapError as e:  # it stays where it was
+                raise InvalidInput("position", str(e)) from None
             return self._obstacle_applied(oid)
 
         args = {"action": "move", "id": oid, **pose.to_dict()}

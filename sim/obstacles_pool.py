@@ -27,8 +27,15 @@ from .contacts import (
 )
 from .obstacles import MAX_OBSTACLES, REGIONS, ObstaclePose, ObstacleSpec
 from .obstacles_model import SHAPE_GEOMS, SKIN_MASS, slot_names, slot_park
+from .obstacles_overlap import MAX_OVERLAP, ObstacleOverlapError, deepest_overlap
 
-__all__ = ["FIXED_MASS", "ObstacleCapacityError", "ObstaclePool", "PlacedObstacle"]
+__all__ = [
+    "FIXED_MASS",
+    "ObstacleCapacityError",
+    "ObstacleOverlapError",
+    "ObstaclePool",
+    "PlacedObstacle",
+]
 
 #: kg of a fixed obstacle's anchor: with the pinning every cycle it does not move measurably.
 FIXED_MASS = 1000.0
@@ -86,6 +93,9 @@ class ObstaclePool:
         self._link_of_body = {b: n for b, n in link_ids.items()}
         self._is_robot_body = np.zeros(m.nbody, dtype=bool)
         self._is_robot_body[list(link_ids)] = True
+        self._robot_geoms = np.flatnonzero(
+            self._is_robot_body[m.geom_bodyid] & (m.geom_contype > 0)
+        )
         # Which joints move each link: any of them held means the link's motion is held.
         self._moved_by: dict[str, np.ndarray] = {}
         for name in robot.LINKS:
@@ -129,16 +139,38 @@ class ObstaclePool:
                 f"obstacles: all {self.n_slots} slots are in use; remove one first"
             )
         oid = self._next_id
-        self._next_id += 1
-        self.placed[oid] = PlacedObstacle(oid, free, spec, float(now))
         self._configure(free, spec)
         self._pose(free, spec.position, spec.quat)
+        try:
+            self._check_clear(free, spec.shape)
+        except ObstacleOverlapError:
+            self._park(free)
+            raise
+        self.placed[oid] = PlacedObstacle(oid, free, spec, float(now))
+        self._next_id += 1
         return oid
 
     def move(self, obstacle_id: int, pose: ObstaclePose) -> None:
         p = self._get(obstacle_id)
-        p.spec = p.spec.with_pose(pose)
+        before = self.pose_now(obstacle_id)
         self._pose(p.slot, pose.position, pose.quat)
+        try:
+            self._check_clear(p.slot, p.spec.shape)
+        except ObstacleOverlapError:
+            self._pose(p.slot, *before)
+            raise
+        p.spec = p.spec.with_pose(pose)
+
+    def _check_clear(self, k: int, shape: str) -> None:
+        """`ObstacleOverlapError` (naming the link) when slot `k`'s obstacle, as posed now,
+        overlaps a link by more than `MAX_OVERLAP`."""
+        g, depth = deepest_overlap(self.m, self.d, int(self._geom[shape][k]), self._robot_geoms)
+        if depth > MAX_OVERLAP:
+            link = self._link_of_body.get(int(self.m.geom_bodyid[g]), "a link")
+            raise ObstacleOverlapError(
+                f"position: the {shape} would be {1000 * depth:.0f} mm inside {link} (at most "
+                f"{1000 * MAX_OVERLAP:.0f} mm): place it clear of the robot, or move it in"
+            )
 
     def remove(self, obstacle_id: int) -> None:
         p = self._get(obstacle_id)

@@ -354,11 +354,13 @@ class Simulator:
     # ------------------------------------------------------------------ obstacles
     def add_obstacle(self, spec: ObstacleSpec) -> int:
         """Put an obstacle into the scene now; its id. `ObstacleCapacityError` (a
-        ValueError) when all `sim.obstacles.MAX_OBSTACLES` slots are in use."""
+        ValueError) when all `sim.obstacles.MAX_OBSTACLES` slots are in use,
+        `ObstacleOverlapError` (too) when it would be inside a link (nothing is placed)."""
         return self._obstacles.add(spec, self.t)
 
     def move_obstacle(self, obstacle_id: int, pose: ObstaclePose) -> None:
-        """Re-pose an obstacle (world frame); KeyError naming the id if there is none."""
+        """Re-pose an obstacle (world frame); KeyError naming the id if there is none,
+        `ObstacleOverlapError` when the pose is inside a link (it stays where it was)."""
         self._obstacles.move(obstacle_id, pose)
 
     def remove_obstacle(self, obstacle_id: int) -> None:

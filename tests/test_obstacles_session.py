@@ -155,6 +155,14 @@ def test_bad_obstacle_is_refused_naming_the_field_and_nothing_changes(api, chang
     assert api.get("/api/obstacles").json() == before
 
 
+def test_an_obstacle_inside_the_robot_is_refused_naming_position(api):
+    r = api.post("/api/obstacles", json={"shape": "sphere", "size": [0.5], "position": [0, 0, 1]})
+    assert r.status_code == 422, r.text
+    d = r.json()["detail"][0]
+    assert d["loc"] == ["body", "position"] and "inside" in d["msg"] and "_link" in d["msg"]
+    assert api.get("/api/obstacles").json() == []
+
+
 def test_non_finite_pose_is_refused(api):
     body = b'{"shape": "sphere", "size": [0.1], "position": [NaN, 0, 1]}'
     r = api.post("/api/obstacles", content=body, headers={"content-type": "application/json"})

@@ -11,6 +11,7 @@ import pytest
 
 from sim import SimConfig, Simulator
 from sim.obstacles import REGIONS, Mount, ObstaclePose, ObstacleSpec, RegionName
+from sim.obstacles_overlap import ObstacleOverlapError
 from sim.obstacles_pool import ObstacleCapacityError
 
 # The wave's right wrist sweeps y from -0.26 to -0.45 m at z ≈ 1.45 m: a 10 cm sphere at
@@ -140,6 +141,26 @@ def test_pool_is_bounded_and_ids_are_checked():
     assert s.add_obstacle(ObstacleSpec("sphere", (0.05,), (1.0, 1.0, 1.0))) == 9
     with pytest.raises(KeyError, match="id: no obstacle 4"):
         s.move_obstacle(4, ObstaclePose((0.0, 0.0, 1.0)))
+
+
+def test_an_obstacle_inside_the_robot_is_refused_and_nothing_changes():
+    """A 0.5 m sphere placed over the torso: the contact solver threw the arm past its
+    joint limits for good. Refused instead, naming a link; ids are not used up."""
+    s = Simulator(SimConfig(seed=0))
+    for _ in range(20):
+        s.step()
+    q = s.true_state()[0]
+    with pytest.raises(ObstacleOverlapError, match=r"position: the sphere would be \d+ mm inside"):
+        s.add_obstacle(ObstacleSpec("sphere", (0.5,), (0.0, 0.0, 1.0)))
+    assert s.obstacles == []
+    for _ in range(20):
+        s.step()
+    assert np.abs(s.true_state()[0] - q).max() < 0.05  # nothing was thrown
+    clear = s.add_obstacle(ObstacleSpec("sphere", (0.1,), (1.0, 0.0, 1.0)))
+    assert clear == 1
+    with pytest.raises(ObstacleOverlapError, match="inside"):
+        s.move_obstacle(clear, ObstaclePose((0.0, 0.0, 1.0)))
+    assert s.obstacles[0]["position"] == pytest.approx([1.0, 0.0, 1.0], abs=1e-6)
 
 
 @pytest.mark.parametrize(
