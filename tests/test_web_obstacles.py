@@ -11,7 +11,7 @@ import viser
 
 from sim.obstacles import REGION_NAMES, REGIONS
 from web.colors import PALETTE
-from web.obstacles_scene import ObstacleScene, obstacle_mesh, region_color
+from web.obstacles_scene import MAX_MARKERS, ObstacleScene, obstacle_mesh, region_color
 from web.obstacles_tables import contacts_html, contacts_status, legend_html
 from web.panels.events import event_rows, kind_of
 from web.panels.obstacles import gizmo_scale, spec_from_fields
@@ -145,3 +145,14 @@ def test_the_scene_follows_the_obstacle_list_and_marks_contacts_over_the_limit(s
     assert scene.marked() == [6]  # kept `hold` s after the contact ended ...
     scene.show_contacts([contacts[0], {**contacts[1], "t_end": 2.5}], [OB], 19.5, 8.0)
     assert scene.marked() == []  # ... then removed, and never drawn again
+
+    # A marker of a contact that leaves the recent list before its end is seen (more than
+    # MAX_MARKERS contacts since): it ends then, instead of staying for good.
+    scene.show_contacts([_contact(7, 300.0, "exceeded", t_end=None)], [OB], 20.0, 8.0)
+    assert scene.marked() == [7]
+    later = [_contact(100 + i, 50.0, "within") for i in range(MAX_MARKERS)]
+    scene.show_contacts(later, [OB], 21.0, 8.0)
+    scene.show_contacts(later, [OB], 28.5, 8.0)
+    assert scene.marked() == [7]  # held `hold` s from when it left the list ...
+    scene.show_contacts(later, [OB], 29.5, 8.0)
+    assert scene.marked() == []  # ... then gone

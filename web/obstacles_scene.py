@@ -193,8 +193,15 @@ class ObstacleScene:
         `point` (world, m) if the contact has one, else on its obstacle; kept while the
         contact lasts and `hold` s of wall time `now` after it ended."""
         by_id = {int(o["id"]): o for o in obstacles if "id" in o}
+        recent = list(contacts)[-MAX_MARKERS:]
+        still_open = {c.get("contact_id") for c in recent if c.get("t_end") is None}
         with self._lock:
-            for c in list(contacts)[-MAX_MARKERS:]:
+            # A marker drawn while its contact lasted whose contact is no longer among the
+            # recent ones (more than MAX_MARKERS since) never sees its end: it ends now.
+            for cid, (t0, handles) in list(self._markers.items()):
+                if t0 is None and handles and cid not in still_open:
+                    self._markers[cid] = (now, handles)
+            for c in recent:
                 if c.get("verdict") != "exceeded":
                     continue
                 cid = c.get("contact_id")
