@@ -169,6 +169,9 @@ def _click_link(page, scene: Scene, link: str) -> None:
 
 
 def test_read_only_viewer_cannot_hit(page, api):
+    # Every control looks unusable in a read-only view, the recording's too.
+    start = page.get_by_role("button", name="Start recording")
+    wait_for(lambda: start.is_disabled(), timeout=20, what="Start recording greyed")
     before = len(api.get("/api/hits").json())
     _click_link(page, Scene(api, VIEWPORT["width"], VIEWPORT["height"]), TARGET)
     wait_for(lambda: page.get_by_text("Read-only view").first.is_visible(), timeout=20)
@@ -183,6 +186,8 @@ def test_unlock_then_click_hits_the_link_and_it_turns_red(page, api):
     page.locator(f"xpath={label}/ancestor::div[.//input][1]//input").first.fill(TOKEN)
     page.get_by_role("button", name="Unlock controls").click()
     wait_for(lambda: page.get_by_text("Unlocked").first.is_visible(), timeout=20)
+    start = page.get_by_role("button", name="Start recording")
+    wait_for(lambda: start.is_enabled(), timeout=20, what="Start recording offered")
     dismiss_notifications(page)
     # Software WebGL takes seconds per screenshot: keep the marks until cleared so a
     # screenshot can see them (the default 3 s hold can be too short to catch here).

@@ -191,6 +191,7 @@ class Viewer:
         if hasattr(self._b, "start_recording"):
             with self._shared.recording_folder:
                 recording = RecordingControls(client.gui, guard, self._b)
+            recording.set_locked(locked)
             recording.show(_recording_active(f))
         with self._shared.control_tab:
             controls = ControlPanel(
@@ -229,6 +230,8 @@ class Viewer:
             return
         c.controls.set_disabled(False)
         c.settings.set_disabled(False)
+        if c.recording is not None:
+            c.recording.set_locked(False)
         self._obstacles.unlock(client.client_id)
         md, *inputs = c.unlock
         md.content = "Operator controls unlocked for this browser tab."

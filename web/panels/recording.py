@@ -81,8 +81,16 @@ class RecordingControls:
 
         self.start.on_click(start)
         self.stop.on_click(stop)
+        self._active, self._locked = False, False
         self.show(False)
 
     def show(self, active: bool) -> None:
-        """Offer what can be done now: Start while idle, Stop while recording."""
-        self.start.disabled, self.stop.disabled = active, not active
+        """Offer what can be done now: Start while idle, Stop while recording (neither in
+        a read-only view, like every other control)."""
+        self._active = active
+        self.start.disabled = active or self._locked
+        self.stop.disabled = not active or self._locked
+
+    def set_locked(self, locked: bool) -> None:
+        self._locked = locked
+        self.show(self._active)
