@@ -118,7 +118,7 @@ class ObstacleBook:
             if times and (t_flag is None or min(times) < t_flag):
                 event_id, t_flag = ev["event_id"], min(times)
         d["event_id"], d["t_flag"] = event_id, t_flag
-        d["detection_latency"] = None if t_flag is None else t_flag - rec.t_contact
+        d["detection_latency"] = None if t_flag is None else round(t_flag - rec.t_contact, 9)
         lat = None
         if t_flag is not None and rec.t_reaction is not None:
             lat = rec.t_reaction - t_flag

@@ -197,9 +197,7 @@ class SimSource:
         # The simulator reuses its buffers between steps: the loop hands these arrays to
         # other threads, so they must be private copies.
         return SourceCycle(
-            # MuJoCo's clock adds the step each time (14.136000000000001 s after 1767
-            # cycles): to the ns, every time the session reports reads as it should.
-            t=round(float(s.t), 9),
+            t=float(s.t),
             q=np.array(s.q, dtype=float),
             qd=np.array(s.qd, dtype=float),
             tau=np.array(s.tau, dtype=float),

@@ -111,7 +111,7 @@ class ContactRecord:
             "status": "contact" if end is None else "done",
             "t_contact": self.t_contact,
             "t_end": end,
-            "duration": (self.t_last - self.t_contact) if end is None else end - self.t_contact,
+            "duration": round((self.t_last if end is None else end) - self.t_contact, 9),
             "peak_force": float(self.peak_force),
             "t_peak": self.t_peak,
             "point": list(self.point),

@@ -428,7 +428,7 @@ class HitManager:
                         rec.contact_links.append(rec.link)
                 f.step += 1
                 if f.step >= len(f.forces):
-                    rec.t_end, rec.status = t0 + dt, "done"
+                    rec.t_end, rec.status = round(t0 + dt, 9), "done"
                     done.append(f)
                 continue
             total, links = forces.get(f.mallet if f.mallet is not None else -1, (0.0, []))
@@ -465,6 +465,7 @@ class HitManager:
             self._pulse_bodies.clear()
 
     def _withdraw(self, f: _Flight, t_end: float) -> None:
+        t_end = round(t_end, 9)  # session times to the ns, as the simulator's clock
         f.record.t_end, f.record.status = t_end, "done"
         self.m.geom_contype[self.mallet_geom[f.mallet]] = 0
         f.leave_at = t_end + LEAVE_TIME

@@ -178,7 +178,7 @@ class ObstaclePool:
         self._park(p.slot)
         for key in [k for k in self._open if k[0] == obstacle_id]:
             rec = self._open.pop(key)
-            rec.t_end = rec.t_last + self.m.opt.timestep
+            rec.t_end = round(rec.t_last + self.m.opt.timestep, 9)
 
     def _get(self, obstacle_id: int) -> PlacedObstacle:
         p = self.placed.get(obstacle_id)
@@ -355,7 +355,7 @@ class ObstaclePool:
                 if t0 >= start and self._link_speed(rec.link) < STOP_SPEED:
                     rec.t_stopped = t0
             if key not in forces and t0 - rec.t_last >= GAP:
-                rec.t_end = rec.t_last + dt
+                rec.t_end = round(rec.t_last + dt, 9)
                 del self._open[key]
 
     def end_cycle(self) -> None:

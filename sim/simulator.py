@@ -107,8 +107,9 @@ class Simulator:
     # ------------------------------------------------------------------ clock
     @property
     def t(self) -> float:
-        """Session time (s): cycles run times ``control_dt``."""
-        return self._cycle * self.cfg.control_dt
+        """Session time (s): cycles run times ``control_dt``, to the ns (a product of
+        floats reads 14.136000000000001 after 1767 cycles)."""
+        return _ns(self._cycle * self.cfg.control_dt)
 
     @property
     def cycle(self) -> int:
@@ -123,7 +124,7 @@ class Simulator:
     def step(self) -> Sample:
         """Advance one control cycle and return what the servos report."""
         cfg, m, d = self.cfg, self.model, self.data
-        t0 = self._cycle * cfg.control_dt  # = self.t
+        t0 = self.t
         if self._hits.pending:
             self._hits.start_cycle(t0)
         if self._motion == "teleop":
@@ -155,18 +156,16 @@ class Simulator:
                     self._hits.before_step()
                 mujoco.mj_step(m, d)
                 if hits:
-                    self._hits.after_step(t0 + k * cfg.timestep)
+                    self._hits.after_step(_ns(t0 + k * cfg.timestep))
                 if obstacles:
-                    self._obstacles.after_step(t0 + k * cfg.timestep)
+                    self._obstacles.after_step(_ns(t0 + k * cfg.timestep))
             if obstacles:
                 self._obstacles.end_cycle()
         else:
             mujoco.mj_step(m, d, cfg.substeps)
         self._cycle += 1
         q, qd, tau = self._sensors.read_state(self._qpos, self._qvel, self._force, self._idx)
-        self._last = smp = _new_sample(
-            self._cycle * cfg.control_dt, self._cycle, q, qd, tau, q_des.copy()
-        )
+        self._last = smp = _new_sample(self.t, self._cycle, q, qd, tau, q_des.copy())
         return smp
 
     def _fill_goals(self) -> None:
@@ -406,3 +405,8 @@ class Simulator:
     def joint_index(self, key: JointRef) -> int:
         """Position of a joint (name or ID) in the per-joint arrays."""
         return robot.index_of(key)[0]
+
+
+def _ns(t: float) -> float:
+    """`t` (s) rounded to the ns: the times every record of the simulator carries."""
+    return round(t, 9)

@@ -179,3 +179,19 @@ def test_a_head_that_would_start_inside_a_neighbour_starts_clear_of_it():
     rec = next(h for h in sim.hits if h.hit_id == hid)
     assert rec.t_contact is not None and rec.t_contact > rec.t_launch  # it flew first
     assert rec.peak_force < 3000.0 and rec.contact_links[0] == link, rec
+
+
+def test_times_are_to_the_ns():
+    """Cycles × 8 ms as floats read 14.136000000000001 s: every time the simulator
+    records is rounded to the ns, so the API and the files show 14.136."""
+    sim = Simulator(SimConfig(seed=3))
+    for _ in range(1767):
+        sim.step()
+    assert sim.t == 14.136 and sim.last.t == 14.136
+    hid = sim.hit("r_arm_wr_p_link", intensity="hard")
+    for _ in range(60):
+        sim.step()
+    rec = next(h for h in sim.hits if h.hit_id == hid).to_dict()
+    for key in ("t_request", "t_launch", "t_contact", "t_end"):
+        assert rec[key] is not None and rec[key] == round(rec[key], 9), (key, rec[key])
+        assert len(repr(rec[key]).split(".")[-1]) <= 9, (key, rec[key])
