@@ -17,7 +17,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from app.errors import InvalidInput
+from app.errors import InvalidInput, field_of
 from sim import robot
 from sim.contacts import ContactRecord
 from sim.obstacles import ObstaclePose, ObstacleSpec
@@ -27,11 +27,6 @@ __all__ = ["ObstacleBook", "ObstacleNotFound", "obstacle_pose", "obstacle_spec"]
 
 class ObstacleNotFound(InvalidInput):
     """No obstacle with this id (HTTP 404)."""
-
-
-def _field_of(message: str, default: str) -> str:
-    head = message.split(":", 1)[0]
-    return head.split("[", 1)[0] if head and " " not in head else default
 
 
 def obstacle_spec(fields: Mapping[str, Any]) -> ObstacleSpec:
@@ -46,7 +41,7 @@ def obstacle_spec(fields: Mapping[str, Any]) -> ObstacleSpec:
     try:
         return ObstacleSpec(**dict(fields))
     except ValueError as e:
-        raise InvalidInput(_field_of(str(e), "obstacle"), str(e)) from None
+        raise InvalidInput(field_of(str(e), "obstacle"), str(e)) from None
 
 
 def obstacle_pose(position: Any, quat: Any = None) -> ObstaclePose:
@@ -54,7 +49,7 @@ def obstacle_pose(position: Any, quat: Any = None) -> ObstaclePose:
     try:
         return ObstaclePose(position, (1.0, 0.0, 0.0, 0.0) if quat is None else quat)
     except ValueError as e:
-        raise InvalidInput(_field_of(str(e), "position"), str(e)) from None
+        raise InvalidInput(field_of(str(e), "position"), str(e)) from None
 
 
 def _chain_joint_ids(link: str) -> frozenset[int]:

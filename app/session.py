@@ -26,7 +26,7 @@ import numpy as np
 
 from app.commands import CommandKind, OperatorAction, Sender
 from app.cycle import Cycle
-from app.errors import Busy, InvalidInput, LoopNotRunning, NotAvailable, StopLatched
+from app.errors import Busy, InvalidInput, LoopNotRunning, NotAvailable, StopLatched, field_of
 from app.events import EventLog
 from app.health import LoopHealth
 from app.limits import RateLimit
@@ -357,6 +357,8 @@ class Session:
                 hit_id = controls.launch(spec)
             except HitCapacityError as e:
                 raise Busy(f"hits: {e}") from None
+            except ValueError as e:  # what only the simulator can judge (a point, a link)
+                raise InvalidInput(field_of(str(e), "link"), str(e)) from None
             self._hits = tuple(controls.hit_records())
             t0 = spec.at if spec.at is not None else self._t
             self._hits_live_until = max(self._hits_live_until, t0 + _HIT_LIVE)

@@ -60,6 +60,9 @@ STANDOFF = 0.03  # m between the face and the point at launch
 #: against a link (a click on a link beside another, seen along the camera's ray), it
 #: starts farther back along its line, in steps of CLEAR_STEP, up to CLEAR_MAX: a head
 #: launched interpenetrating a link is thrown out with kilonewtons (false ground truth).
+#: m a given hit point may lie outside its link's bounding spheres (farther, the mallet
+#: would fly past the link and the hit be recorded as missed).
+MAX_POINT_GAP = 0.05
 CLEARANCE = 0.002
 CLEAR_STEP = 0.01
 CLEAR_MAX = 0.3
@@ -207,7 +210,7 @@ class HitManager:
         body = self.m.body(link).id
         geoms = self._link_geoms(body)
         if len(geoms) == 0:
-            raise ValueError(f"link {link!r} has no collision geometry to hit")
+            raise ValueError(f"link: {link!r} has no collision geometry to hit")
         if mode not in ("mallet", "pulse"):
             raise ValueError(f"mode must be 'mallet' or 'pulse', got {mode!r}")
         if speed is not None and impulse is not None:
@@ -275,6 +278,16 @@ class HitManager:
             vec = vec / norm
         if point is not None:
             pnt = _vector(point, "point")
+            # How far outside the link's bounding spheres (a point on its surface: 0).
+            gap = float(
+                np.min(np.linalg.norm(d.geom_xpos[geoms] - pnt, axis=1) - self.m.geom_rbound[geoms])
+            )
+            if gap > MAX_POINT_GAP:
+                name = mujoco.mj_id2name(self.m, mujoco.mjtObj.mjOBJ_BODY, body)
+                raise ValueError(
+                    f"point: {gap:.3g} m away from {name} (at most {MAX_POINT_GAP:g} m): give a "
+                    "point on the link (world frame, m), or none to let the mallet aim"
+                )
             if direction is None:
                 vec = centre - pnt
                 if np.linalg.norm(vec) < 1e-6:

@@ -151,3 +151,14 @@ def test_presets_bring_back_the_paper_and_the_shipped_default(session, client):
     finally:
         client.put("/api/config", json={"preset": "startup"})
     assert client.get("/api/config").json() == start
+
+
+def test_a_hit_point_far_from_its_link_is_refused_naming_point(client):
+    before = len(client.get("/api/hits").json())
+    r = client.post("/api/hits", json={"link": "r_arm_wr_p_link", "point": [100, 100, 100]})
+    assert r.status_code == 422, r.text
+    d = r.json()["detail"][0]
+    assert "point" in d["loc"] and "away from r_arm_wr_p_link" in d["msg"], d
+    assert len(client.get("/api/hits").json()) == before
+    r = client.post("/api/hits", json={"link": "imu_link"})  # no geometry to hit
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "link"], r.text

@@ -152,6 +152,7 @@ def test_three_hits_in_fast_succession():
         ({"link": WRIST, "mode": "laser"}, "mode"),
         ({"link": WRIST, "direction": (0, 0, 0)}, "direction"),
         ({"link": WRIST, "point": (0, float("nan"), 0)}, "point"),
+        ({"link": WRIST, "point": (100.0, 100.0, 100.0)}, r"point: \d+ m away from r_arm_wr"),
         ({"link": WRIST, "mode": "pulse", "speed": 1.0}, "speed"),
         ({"link": WRIST, "at": "soon"}, "at"),
     ],
