@@ -38,6 +38,7 @@ from app.settings import POLICIES, AppSettings
 from app.sinks import Sink, StreamHub
 from app.sources import Controls, SimSource, Source
 from app.validate import (
+    PRESETS,
     check_config_changes,
     check_hit,
     check_planned,
@@ -216,6 +217,11 @@ class Session:
     def policies(self) -> tuple[str, ...]:
         """The reaction policies `set_config({"policy": ...})` accepts."""
         return POLICIES
+
+    @property
+    def presets(self) -> tuple[str, ...]:
+        """The detector presets `set_config({"preset": ...})` starts from."""
+        return PRESETS
 
     @property
     def motions(self) -> tuple[str, ...]:

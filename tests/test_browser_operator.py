@@ -302,6 +302,31 @@ def test_planned_contact_is_drawn_in_its_own_colour(page, api):
     wait_for(teal, timeout=30, every=0.3, what="teal (planned) pixels on the upper arm")
 
 
+def test_the_papers_preset_is_one_click_away_and_back(page, api):
+    _tab(page, "Settings")
+    try:
+        page.get_by_role("button", name="paper", exact=True).click()
+        paper = wait_for(
+            lambda: (c := api.get("/api/config").json())["mode"] == "conditions"
+            and c["floor"] == [0.0, 0.0, 0.0]
+            and c,
+            timeout=30,
+            what="the paper's preset in force",
+        )
+        assert paper["update"] == "block" and paper["scale"] == [1.0, 1.0, 1.0]
+        # The inputs follow: the detection mode shows the preset's.
+        mode = page.get_by_label("detection mode")
+        wait_for(lambda: mode.input_value() == "conditions", timeout=20, what="shown")
+        page.get_by_role("button", name="default", exact=True).click()
+        wait_for(
+            lambda: api.get("/api/config").json()["mode"] == "either",
+            timeout=30,
+            what="the shipped default back",
+        )
+    finally:
+        api.put("/api/config", json={"preset": "startup"})
+
+
 def test_refused_settings_revert_in_the_page(page, api):
     _tab(page, "Settings")
     before = api.get("/api/config").json()

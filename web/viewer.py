@@ -209,8 +209,9 @@ class Viewer:
             )
         with self._shared.settings_tab:
             settings = SettingsPanel(
-                client.gui, guard, self._b, config, disabled=locked, policies=policies
-            )
+                client.gui, guard, self._b, config, disabled=locked, policies=policies,
+                presets=tuple(getattr(self._b, "presets", ())),
+            )  # fmt: skip
         controls.set_disabled(locked)
         controls.show_stop(bool(f is not None and f.stop_latched))
         self._obstacles.connect(client, guard, locked=locked)

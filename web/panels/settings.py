@@ -108,6 +108,14 @@ class _Setting:
         self.key, self.widgets, self.show, self.read = key, widgets, show, read
 
 
+#: What the presets a click restores are (the detector's settings replaced whole, the
+#: reaction's kept).
+PRESET_HINT = (
+    "paper: the paper's preset exactly · default: this source's shipped setting (the "
+    "simulator's: the quality campaign's winner) · startup: as this session started"
+)
+
+
 class SettingsPanel:
     """Inputs for the live settings. A change is applied after a short pause; a refused
     one (ValueError) is shown and every input reverts to the session's settings."""
@@ -120,7 +128,10 @@ class SettingsPanel:
         config: Mapping[str, Any],
         disabled: bool,
         policies: Sequence[str] = ("monitor", "hold", "stop"),
+        presets: Sequence[str] = (),
     ) -> None:
+        """`presets`: the backend's detector presets (`MonitorBackend.presets`), offered as
+        one-click buttons; none: no buttons."""
         self._gui, self._guard, self._backend = gui, guard, backend
         self._config: dict[str, Any] = dict(config)
         self._pending: dict[str, Any] = {}
@@ -136,6 +147,12 @@ class SettingsPanel:
             dt = config.get("dt")
             if dt:
                 gui.add_markdown(f"control period dt = **{1000 * float(dt):.1f} ms** (fixed)")
+            # One click to the paper's preset (or back): PUT /api/config {"preset": NAME}.
+            self._presets = None
+            if presets:
+                self._presets = gui.add_button_group("start from", presets, hint=PRESET_HINT)
+                self._presets.on_click(self._preset)
+                self._presets.disabled = disabled
             for name, tp in fields:
                 self._add(name, tp)
         with gui.add_folder("Reaction"):
@@ -239,6 +256,14 @@ class SettingsPanel:
             what = "Settings (" + ", ".join(f"{k}={_short(v)}" for k, v in changes.items()) + ")"
             self._guard(what, lambda: self._backend.set_config(changes), on_error=self._revert)
 
+    def _preset(self, event: viser.GuiEvent) -> None:
+        name = str(event.target.value)
+        self._guard(
+            f"Settings: preset {name}",
+            lambda: self._backend.set_config({"preset": name}),
+            on_error=self._revert,
+        )
+
     def _revert(self) -> None:
         self.sync(self._config, force=True)
 
@@ -269,6 +294,8 @@ class SettingsPanel:
         w.visible = bool(text)
 
     def set_disabled(self, disabled: bool) -> None:
+        if self._presets is not None:
+            self._presets.disabled = disabled
         for s in self.settings.values():
             for h in s.widgets:
                 h.disabled = disabled
