@@ -8,7 +8,6 @@ __all__ = [
     "LoopNotRunning",
     "NotAvailable",
     "StopLatched",
-    "field_of",
 ]
 
 
@@ -40,13 +39,3 @@ class LoopNotRunning(RuntimeError):
 class Busy(RuntimeError):
     """Too much is waiting (the command queue, hits in flight, a rate limit): the command was
     refused, nothing changed, and the same command may succeed shortly (HTTP 429)."""
-
-
-def field_of(message: str, default: str) -> str:
-    """The field a package's ValueError names ("size[1]: must be ..." → "size"; "speed
-    must be ..." → "speed"), else `default`."""
-    head = message.split(":", 1)[0]
-    if head and " " not in head:
-        return head.split("[", 1)[0]
-    word = message.split(" ", 1)[0]
-    return word if word.isidentifier() and " must " in message[: len(word) + 7] else default

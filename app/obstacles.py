@@ -17,7 +17,8 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from app.errors import InvalidInput, field_of
+from app.errors import InvalidInput
+from app.validate import field_of
 from sim import robot
 from sim.contacts import ContactRecord
 from sim.obstacles import ObstaclePose, ObstacleSpec
@@ -29,9 +30,12 @@ class ObstacleNotFound(InvalidInput):
     """No obstacle with this id (HTTP 404)."""
 
 
+_FIELDS = ("shape", "size", "position", "quat", "mount", "region")
+
+
 def obstacle_spec(fields: Mapping[str, Any]) -> ObstacleSpec:
     """An `ObstacleSpec` from JSON-like fields; `InvalidInput` naming the bad field."""
-    known = {"shape", "size", "position", "quat", "mount", "region"}
+    known = set(_FIELDS)
     extra = sorted(set(fields) - known)
     if extra:
         raise InvalidInput(extra[0], f"unknown field; fields: {', '.join(sorted(known))}")
@@ -41,7 +45,7 @@ def obstacle_spec(fields: Mapping[str, Any]) -> ObstacleSpec:
     try:
         return ObstacleSpec(**dict(fields))
     except ValueError as e:
-        raise InvalidInput(field_of(str(e), "obstacle"), str(e)) from None
+        raise InvalidInput(field_of(str(e), _FIELDS, "obstacle"), str(e)) from None
 
 
 def obstacle_pose(position: Any, quat: Any = None) -> ObstaclePose:
@@ -49,7 +53,7 @@ def obstacle_pose(position: Any, quat: Any = None) -> ObstaclePose:
     try:
         return ObstaclePose(position, (1.0, 0.0, 0.0, 0.0) if quat is None else quat)
     except ValueError as e:
-        raise InvalidInput(field_of(str(e), "position"), str(e)) from None
+        raise InvalidInput(field_of(str(e), _FIELDS, "position"), str(e)) from None
 
 
 def _chain_joint_ids(link: str) -> frozenset[int]:

@@ -26,7 +26,7 @@ import numpy as np
 
 from app.commands import CommandKind, OperatorAction, Sender
 from app.cycle import Cycle
-from app.errors import Busy, InvalidInput, LoopNotRunning, NotAvailable, StopLatched, field_of
+from app.errors import Busy, InvalidInput, LoopNotRunning, NotAvailable, StopLatched
 from app.events import EventLog
 from app.health import LoopHealth
 from app.limits import RateLimit
@@ -38,11 +38,13 @@ from app.settings import POLICIES, AppSettings
 from app.sinks import Sink, StreamHub
 from app.sources import Controls, SimSource, Source
 from app.validate import (
+    HIT_FIELDS,
     PRESETS,
     check_config_changes,
     check_hit,
     check_planned,
     check_targets,
+    field_of,
     hit_spec,
 )
 from app.view import view_frame
@@ -364,7 +366,7 @@ class Session:
             except HitCapacityError as e:
                 raise Busy(f"hits: {e}") from None
             except ValueError as e:  # what only the simulator can judge (a point, a link)
-                raise InvalidInput(field_of(str(e), "link"), str(e)) from None
+                raise InvalidInput(field_of(str(e), HIT_FIELDS, "link"), str(e)) from None
             self._hits = tuple(controls.hit_records())
             t0 = spec.at if spec.at is not None else self._t
             self._hits_live_until = max(self._hits_live_until, t0 + _HIT_LIVE)

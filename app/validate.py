@@ -22,6 +22,7 @@ from app.sources import JointSpec
 from sim import HIT_HORIZON, HitSpec
 
 __all__ = [
+    "HIT_FIELDS",
     "MAX_PLANNED_DURATION",
     "PRESETS",
     "REACTION_KEYS",
@@ -58,10 +59,11 @@ def short(value: Any, limit: int = 60) -> str:
 
 
 def field_of(message: str, known: Sequence[str], default: str = "body") -> str:
-    """The field a package's error message starts with ("window must be ...")."""
+    """The field a package's error message starts with ("window must be ...", "size[1]:
+    ..." → "size": the index stays in the message), if it is one of `known`."""
     m = _FIELD.match(message)
     if m and m.group(1).split("[")[0] in known:
-        return m.group(1)
+        return m.group(1).split("[")[0]
     return default
 
 
@@ -74,14 +76,18 @@ def _number(field: str, value: Any, lo: float, hi: float) -> float:
     return v
 
 
+#: The fields of a hit (`sim.HitSpec`): what a hit's error may name.
+HIT_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(HitSpec))
+
+
 def hit_spec(link: Any, **kwargs: Any) -> HitSpec:
     """A `HitSpec` from loose arguments (None = the default), or `InvalidInput`."""
     given = {k: v for k, v in kwargs.items() if v is not None}
     try:
         return HitSpec(link=link, **given)
     except ValueError as e:
-        names = [f.name for f in dataclasses.fields(HitSpec)]
-        raise InvalidInput(field_of(str(e), names, "link"), str(e).split(": ", 1)[-1]) from None
+        field, text = field_of(str(e), HIT_FIELDS, "link"), str(e).split(": ", 1)[-1]
+        raise InvalidInput(field, text) from None
     except TypeError as e:
         raise InvalidInput("body", str(e)) from None
 
