@@ -307,9 +307,11 @@ def test_the_papers_preset_is_one_click_away_and_back(page, api):
     try:
         page.get_by_role("button", name="paper", exact=True).click()
         paper = wait_for(
-            lambda: (c := api.get("/api/config").json())["mode"] == "conditions"
-            and c["floor"] == [0.0, 0.0, 0.0]
-            and c,
+            lambda: (
+                (c := api.get("/api/config").json())["mode"] == "conditions"
+                and c["floor"] == [0.0, 0.0, 0.0]
+                and c
+            ),
             timeout=30,
             what="the paper's preset in force",
         )
