@@ -148,11 +148,13 @@ class SettingsPanel:
             if dt:
                 gui.add_markdown(f"control period dt = **{1000 * float(dt):.1f} ms** (fixed)")
             # One click to the paper's preset (or back): PUT /api/config {"preset": NAME}.
-            self._presets = None
+            self._presets: list[Any] = []  # buttons (viser's button groups cannot be greyed)
             if presets:
-                self._presets = gui.add_button_group("start from", presets, hint=PRESET_HINT)
-                self._presets.on_click(self._preset)
-                self._presets.disabled = disabled
+                gui.add_markdown("**start from a preset** (the detector's settings, whole):")
+            for name in presets:
+                b = gui.add_button(name, hint=PRESET_HINT, disabled=disabled)
+                b.on_click(self._preset_handler(name))
+                self._presets.append(b)
             for name, tp in fields:
                 self._add(name, tp)
         with gui.add_folder("Reaction"):
@@ -256,8 +258,10 @@ class SettingsPanel:
             what = "Settings (" + ", ".join(f"{k}={_short(v)}" for k, v in changes.items()) + ")"
             self._guard(what, lambda: self._backend.set_config(changes), on_error=self._revert)
 
-    def _preset(self, event: viser.GuiEvent) -> None:
-        name = str(event.target.value)
+    def _preset_handler(self, name: str) -> Callable[[viser.GuiEvent], None]:
+        return lambda _: self._preset(name)
+
+    def _preset(self, name: str) -> None:
         self._guard(
             f"Settings: preset {name}",
             lambda: self._backend.set_config({"preset": name}),
@@ -294,8 +298,8 @@ class SettingsPanel:
         w.visible = bool(text)
 
     def set_disabled(self, disabled: bool) -> None:
-        if self._presets is not None:
-            self._presets.disabled = disabled
+        for b in self._presets:
+            b.disabled = disabled
         for s in self.settings.values():
             for h in s.widgets:
                 h.disabled = disabled
