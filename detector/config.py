@@ -32,9 +32,18 @@ MAX_WINDOW = 250
 MAX_HAMPEL_WINDOW = 31
 #: Upper bound on window × hampel_window (samples sorted per joint at a block recompute).
 MAX_WINDOW_WORK = 1000
+#: Upper bounds on `scale` and on `floor` per condition (C1 rad per cycle, C2 rad, C3
+#: N·m/s) and on `n_sigmas`: far above any calibration (a servo moves a few mrad a cycle),
+#: low enough that no setting switches a condition off unnoticed (a floor of 1e300 was
+#: accepted through the API: no value can exceed it).
+MAX_SCALE = 100.0
+MAX_FLOOR = (10.0, 10.0, 1e6)
+MAX_N_SIGMAS = 100.0
 
 
-def _triple(name: str, value: Any) -> tuple[float, float, float]:
+def _triple(
+    name: str, value: Any, most: tuple[float, float, float] | None = None
+) -> tuple[float, float, float]:
     if isinstance(value, str | bytes):
         raise ValueError(f"{name} must be a sequence of 3 numbers, got {_r(value)}")
     try:
@@ -45,6 +54,12 @@ def _triple(name: str, value: Any) -> tuple[float, float, float]:
         raise ValueError(f"{name} must have 3 entries (one per condition), got {len(items)}")
     if any(v < 0 for v in items):
         raise ValueError(f"{name} entries must be >= 0, got {items}")
+    for i, (v, hi) in enumerate(zip(items, most or (math.inf,) * 3, strict=True)):
+        if v > hi:
+            raise ValueError(
+                f"{name}[{i}] must be at most {hi:g}, got {v:g} (more switches condition "
+                f"C{i + 1} off)"
+            )
     return items
 
 
@@ -119,6 +134,8 @@ class DetectorConfig:
         set_ = object.__setattr__
         set_(self, "dt", _positive_float("dt", self.dt))
         set_(self, "n_sigmas", _nonneg_float("n_sigmas", self.n_sigmas))
+        if self.n_sigmas > MAX_N_SIGMAS:
+            raise ValueError(f"n_sigmas must be at most {MAX_N_SIGMAS:g}, got {self.n_sigmas:g}")
         set_(self, "window", _int("window", self.window))
         set_(self, "hampel_window", _int("hampel_window", self.hampel_window))
         if not 3 <= self.window <= MAX_WINDOW:
@@ -147,8 +164,8 @@ class DetectorConfig:
             value = getattr(self, name)
             if value not in get_args(options):
                 raise ValueError(f"{name} must be one of {get_args(options)}, got {_r(value)}")
-        set_(self, "scale", _triple("scale", self.scale))
-        set_(self, "floor", _triple("floor", self.floor))
+        set_(self, "scale", _triple("scale", self.scale, (MAX_SCALE,) * 3))
+        set_(self, "floor", _triple("floor", self.floor, MAX_FLOOR))
         self._check_command()
         self._check_residual()
 

@@ -25,6 +25,11 @@ from detector import Detector, DetectorConfig, detect, hampel_filter
         ({"scale": (1, -1, 1)}, "scale"),
         ({"floor": "abc"}, "floor"),
         ({"floor": (0, 0, float("inf"))}, "floor"),
+        # Settings that would switch a condition off without a word.
+        ({"floor": (1e300, 0, 0)}, r"floor\[0\] must be at most 10,"),
+        ({"floor": (0, 0, 1e7)}, r"floor\[2\].*switches condition C3 off"),
+        ({"scale": (1, 1e3, 1)}, r"scale\[1\] must be at most 100"),
+        ({"n_sigmas": 1e300}, "n_sigmas must be at most 100"),
         ({"windw": 20}, "windw"),
     ],
 )
