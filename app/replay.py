@@ -80,9 +80,16 @@ def open_replay(args: argparse.Namespace) -> ReplaySource:
     from recordings.loader import load_model, read_any
 
     speed = 1.0 if args.speed is None else args.speed
-    if speed != "max" and isinstance(speed, str) and not math.isfinite(_number(speed)):
-        raise ValueError(f"speed: {speed!r} is not a speed ('max' plays as fast as possible)")
-    speed = check_speed(math.inf if speed == "max" else speed)
+    if speed == "max":
+        speed = math.inf
+    else:
+        try:  # "inf" or "nan" spelled out: say "max" (check_speed names any other problem)
+            spelled = not math.isfinite(float(speed))
+        except (TypeError, ValueError):
+            spelled = False
+        if spelled:
+            raise ValueError(f"speed: {speed!r} is not a speed ('max' plays as fast as possible)")
+        speed = check_speed(speed)
     rec = read_any(args.replay, BagConfig(args.state_topic, args.desired_topic))
     model = load_model(rec, args.model)
     links: tuple[str, ...] = ()
@@ -206,10 +213,3 @@ class ArraySource(ReplaySource):
             qpos=None if qpos is None else np.asarray(qpos, dtype=float),
         )
         super().__init__(rec, loop=loop, model=model, links=links)
-
-
-def _number(text: str) -> float:
-    try:
-        return float(text)
-    except ValueError:
-        return 0.0  # not a number at all: check_speed names it

@@ -24,6 +24,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from app.outputs import check_output_file, write_text_atomic
+
 __all__ = ["REPORT_VERSION", "add_sweep_arguments", "find_recordings", "make_tasks", "run_sweep"]
 
 REPORT_VERSION = 1
@@ -58,7 +60,8 @@ def add_sweep_arguments(p: argparse.ArgumentParser) -> None:
 def find_recordings(inputs: Sequence[str | Path]) -> list[str]:
     """Files as given (absolute), URLs as given (workers read them with fsspec);
     directories searched (sorted) for .mcap/.bag/.db3 files and ROS 2 bag directories (a
-    `metadata.yaml`, one recording). A path that does not exist stays: its task names it."""
+    `metadata.yaml`, one recording). Paths are taken as they are (`run_sweep` refuses a
+    local one that does not exist; a URL that does not, its task names)."""
     from app.sweep_task import is_url
 
     out: list[Path | str] = []
@@ -102,7 +105,6 @@ def make_tasks(grid: Any, paths: Sequence[str], chunk: int) -> list[Any]:
 
 def run_sweep(args: argparse.Namespace) -> int:
     """The `sweep` command; returns the exit code."""
-    from app.outputs import check_output_file
     from app.sweep_engine import Progress, run_dask, run_local
     from app.sweep_grid import MAX_CHUNK, GridError, auto_chunk, load_grid
     from app.sweep_task import is_url
@@ -128,10 +130,10 @@ def run_sweep(args: argparse.Namespace) -> int:
             raise ValueError(f"--report {args.report}: not a directory")
     except ValueError as e:
         return fail(f"{e}; nothing was run")
-    paths = find_recordings(args.inputs)
-    gone = [str(p) for p in paths if not is_url(str(p)) and not Path(p).exists()]
+    gone = [str(g) for g in args.inputs if not is_url(str(g)) and not Path(g).exists()]
     if gone:
         return fail(f"no such file or directory: {', '.join(gone)}; nothing was run")
+    paths = find_recordings(args.inputs)
     if not paths:
         return fail("no recordings found in " + ", ".join(map(str, args.inputs)))
     # On a cluster the sweep does not know its size before it connects: assume a few machines.
@@ -165,7 +167,7 @@ def run_sweep(args: argparse.Namespace) -> int:
             print(f"jointguard sweep: {r['error']}", file=sys.stderr)
     _print_summary(doc, sys.stdout)
     if args.json is not None:
-        _write(args.json, json.dumps(doc, indent=1, allow_nan=False) + "\n")
+        write_text_atomic(args.json, json.dumps(doc, indent=1, allow_nan=False) + "\n")
     if args.report is not None:
         write_report(grid, doc, args.report)
     return 2 if doc["failed"] else 0
@@ -213,7 +215,7 @@ def write_report(grid: Any, doc: dict[str, Any], out: Path) -> None:
     why_not = plot(rows, best, out / "pareto.png")
     if why_not:
         print(f"jointguard sweep: pareto.png not written: {why_not}", file=sys.stderr)
-    _write(out / "report.md", markdown(grid, rows, doc))
+    write_text_atomic(out / "report.md", markdown(grid, rows, doc))
     if best is None:
         return
     row = rows[best]
@@ -223,7 +225,7 @@ def write_report(grid: Any, doc: dict[str, Any], out: Path) -> None:
         f"median latency {_g(row['latency_median'])} s.\n  jointguard serve --config THIS_FILE\n"
     )
     path = out / "best.toml"
-    _write(path, settings_toml(row, grid.events, header))
+    write_text_atomic(path, settings_toml(row, grid.events, header))
     load_settings(path, env={})  # refuses (ValueError) a file serve would not take
 
 
@@ -244,12 +246,6 @@ def _print_summary(doc: dict[str, Any], out: Any) -> None:
 
 def _g(x: Any) -> str:
     return "—" if x is None else f"{x:.4g}"
-
-
-def _write(path: Path, text: str) -> None:
-    from app.outputs import write_text_atomic
-
-    write_text_atomic(path, text)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

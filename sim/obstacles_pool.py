@@ -152,12 +152,17 @@ class ObstaclePool:
 
     def move(self, obstacle_id: int, pose: ObstaclePose) -> None:
         p = self._get(obstacle_id)
-        before = self.pose_now(obstacle_id)
-        self._pose(p.slot, pose.position, pose.quat)
+        d, k = self.d, p.slot
+        # Its whole state before (the skin's slide may be pressed in: restored as it was).
+        qs = np.r_[self._qadr[k] : self._qadr[k] + 7, self._slide_q[k]]
+        vs = np.r_[self._vadr[k] : self._vadr[k] + 6, self._slide_v[k]]
+        q0, v0 = d.qpos[qs].copy(), d.qvel[vs].copy()
+        self._pose(k, pose.position, pose.quat)
         try:
-            self._check_clear(p.slot, p.spec.shape)
+            self._check_clear(k, p.spec.shape)
         except ObstacleOverlapError:
-            self._pose(p.slot, *before)
+            d.qpos[qs], d.qvel[vs] = q0, v0
+            mujoco.mj_kinematics(self.m, d)
             raise
         p.spec = p.spec.with_pose(pose)
 
