@@ -166,6 +166,7 @@ def simulate_run(
         raise ValueError(f"SimConfig.motion must be one of {MOTIONS}, got {motion!r}")
     cfg = SimConfig(seed=seed, mounted=mounted, motion=sim_motion)
     s = Simulator(cfg)
+    s.watch_self_contact()  # at every physics step: a touch of a few ms is a contact too
     stance: Stance | None = None if mounted else "right"  # as SimSource does
     terms = MomentumTerms(DynamicsModel(mounted=mounted), dt=cfg.control_dt, stance=stance)
     n_cycles = round((WARMUP + seconds) / cfg.control_dt)
@@ -175,7 +176,6 @@ def simulate_run(
     out["momentum"] = np.empty_like(out["q"])
     out["beta"] = np.empty_like(out["q"])
     out["self_contact"] = np.zeros(n_cycles, dtype=bool)
-    links = set(robot.LINKS)
     lower = np.array([j.lower for j in robot.JOINTS]) + END_STOP
     upper = np.array([j.upper for j in robot.JOINTS]) - END_STOP
     rng = np.random.default_rng(seed + 7919)
@@ -194,9 +194,7 @@ def simulate_run(
         out["q"][k], out["qd"][k], out["tau"][k], out["q_des"][k] = x.q, x.qd, x.tau, x.q_des
         out["momentum"][k], out["beta"][k] = p, b
         stop = bool((x.q < lower).any() or (x.q > upper).any())
-        if d.ncon and not stop:
-            stop = any(a in links and b_ in links for a, b_ in s.contacts())
-        out["self_contact"][k] = stop
+        out["self_contact"][k] = stop or s.self_contact_in_cycle
     return out
 
 

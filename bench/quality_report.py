@@ -102,6 +102,7 @@ def _plots(res: Results, out: Path) -> list[str]:
     files = []
     # 1. False alarms against recall.
     fig, ax = plt.subplots(figsize=(7, 4.5))
+    points: dict[float, list[tuple[float, str]]] = {}  # labels per false-alarm column
     for name in names:
         s = res.summaries[name]
         fa = max(s.false_alarms_per_minute, 1e-3)
@@ -110,13 +111,20 @@ def _plots(res: Results, out: Path) -> list[str]:
                 ax.scatter(
                     fa, 100 * s.recall[k], marker=mk, s=25, color=f"C{names.index(name) % 10}"
                 )
-        ax.annotate(
-            name,
-            (fa, 100 * s.recall.get("light", 0)),
-            fontsize=7,
-            xytext=(3, 3),
-            textcoords="offset points",
-        )
+        points.setdefault(round(np.log10(fa), 1), []).append((100 * s.recall.get("light", 0), name))
+    for col in points.values():  # settings with the same rate: labels stacked, not piled up
+        below = math.inf
+        for y, name in sorted(col, reverse=True):
+            fa = max(res.summaries[name].false_alarms_per_minute, 1e-3)
+            below = min(y, below - 4.0)
+            ax.annotate(
+                name,
+                (fa, y),
+                xytext=(fa * 2.0, below),
+                fontsize=7,
+                va="center",
+                arrowprops={"arrowstyle": "-", "lw": 0.4, "color": "0.5"},
+            )
     ax.set_xscale("log")
     ax.set_xlabel("false alarms per minute (contact-free time; 0 drawn at 1e-3)")
     ax.set_ylabel("recall % (▼ light, ● medium, ▲ hard)")
@@ -182,6 +190,15 @@ def missed_table(res: Results) -> list[str]:
     return [*out, ""]
 
 
+def _options(args) -> str:
+    """The campaign's options that change what it runs, as typed."""
+    if args.quick:
+        return " --quick"
+    opts = [f"--minutes {args.minutes:g}"] if args.minutes != 10.0 else []
+    opts += [f"--seeds {args.seeds}"] if args.seeds != 3 else []
+    return "".join(f" {o}" for o in opts)
+
+
 def write_report(res: Results, args) -> Path:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -191,7 +208,7 @@ def write_report(res: Results, args) -> Path:
     lines = [
         "# Detection quality: the latest campaign",
         "",
-        f"Written by `python -m bench.quality{' --quick' if args.quick else ''}` on "
+        f"Written by `python -m bench.quality{_options(args)}` on "
         f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}. Every setting is scored on "
         "the same simulated runs (signals simulated once, settings run offline with "
         "`detector.detect`); reported seeds >= 100, calibration seeds < 100.",
@@ -203,8 +220,10 @@ def write_report(res: Results, args) -> Path:
         "(chain to the pelvis, plus both legs when free-standing) flags within 0.1 s of "
         "contact; flags up to 1 s after contact are the hit's (propagation); a false alarm "
         "is an event onset (flags grouped as `EventTracker`, quiet 0.3 s) outside every hit "
-        "window and away from self-contact. Recall counts observable hits only (some "
-        "joint's Jᵀ F at peak force above 3σ of its torque reading).",
+        "window and away from self-contact. Recall counts observable hits only: some "
+        "joint's Jᵀ F, the hit's contact forces at their contact points averaged over a "
+        "control cycle, above 3σ of its torque reading in some cycle "
+        "(`bench/quality_truth.py`).",
         "",
         f"Targets: 0 false alarms in every motion (≤ {TARGET['fa_per_hour']:g} per hour), "
         f"recall ≥ {TARGET['hard']:.0%} hard, {TARGET['medium']:.0%} medium, "

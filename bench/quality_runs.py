@@ -3,9 +3,9 @@
 A run is a motion (or teleop) on the mounted or free-standing robot for some
 seconds, optionally with a list of hits. Its joint signals (q, qd, tau, q_des,
 (T, 29)), cycle times, self-contact cycles and the hits' ground truth (contact
-time, peak force, Jᵀ F per joint) are stored in one compressed npz under the
-cache directory, keyed by the run's spec: settings are then scored offline
-on the same signals (`bench.quality`).
+time, peak force, load per joint: `bench.quality_truth.HitLoads`) are stored in
+one compressed npz under the cache directory, keyed by the run's spec: settings are
+then scored offline on the same signals (`bench.quality`).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from sim import Intensity, robot
 from sim.config import MotionName
 
 #: Bump when the simulation or what is stored changes: old cache entries are ignored.
-CACHE_VERSION = 2
+CACHE_VERSION = 4
 CACHE_DIR = Path(__file__).resolve().parent.parent / ".cache" / "quality"
 #: A run's motion: one of the simulator's, or "teleop" (random operator targets on "idle").
 RunMotion = Literal[MotionName, "teleop"]
@@ -136,12 +136,14 @@ def simulate(spec: RunSpec) -> dict[str, np.ndarray]:
     """Run `spec` on the simulator; the arrays stored for it (see module doc)."""
     from sim import SimConfig, Simulator
 
-    from .quality_truth import Observer
+    from .quality_truth import HitLoads
 
     motion = "idle" if spec.motion == "teleop" else spec.motion
     cfg = SimConfig(seed=spec.seed, mounted=spec.mounted, motion=motion)
     s = Simulator(cfg)
-    obs = Observer(s)
+    loads = HitLoads(s)
+    s.watch_hit_forces(loads)
+    s.watch_self_contact()  # at every physics step: touches of a few ms are contacts too
     n_cycles = round((WARMUP + spec.duration) / cfg.control_dt)
     n = len(s.joints)
     sig = np.empty((4, n_cycles, n))
@@ -154,13 +156,10 @@ def simulate(spec: RunSpec) -> dict[str, np.ndarray]:
         base_qpos = np.empty((n_cycles, 7))
         base_qvel = np.empty((n_cycles, 6))
         sole = np.empty((n_cycles, 2, 6))
-    robot_bodies = np.array([s.model.body(name).id for name in robot.LINKS])
-    geom_body = s.model.geom_bodyid
     hit_meta = {}
     # Launched when due (aimed at the link where it is then), not queued ahead: the
     # simulator bounds how many hits may wait.
     schedule = sorted(spec.hits)
-    jt: dict[int, np.ndarray] = {}
     rng = np.random.default_rng(spec.seed + 7919)
     next_teleop = WARMUP if spec.motion == "teleop" else math.inf
     path_free = _PathCheck(s) if spec.motion == "teleop" else None
@@ -178,15 +177,9 @@ def simulate(spec: RunSpec) -> dict[str, np.ndarray]:
         if standing:
             base_qpos[k], base_qvel[k] = d.qpos[:7], d.qvel[:6]
             sole[k] = sole_wrenches(s.model, d)
-        if d.ncon:
-            bodies = geom_body[d.contact.geom[: d.ncon]]
-            self_contact[k] = bool(np.isin(bodies, robot_bodies).all(axis=1).any())
-        if hit_meta and len(jt) < len(hit_meta) and s.hit_active:
-            for rec in s.hits:
-                if rec.t_contact is not None and rec.hit_id not in jt:
-                    jt[rec.hit_id] = obs.per_newton(rec.link, rec.point, rec.direction)
+        self_contact[k] = s.self_contact_in_cycle
     recs = s.hits
-    per_newton = np.array([jt.get(r.hit_id, np.zeros(n)) for r in recs]).reshape(len(recs), n)
+    load = np.array([loads.peak(r.hit_id) for r in recs]).reshape(len(recs), n)
     extra = {}
     if standing:
         extra = {"base_qpos": base_qpos, "base_qvel": base_qvel, "sole_wrench": sole}
@@ -210,7 +203,7 @@ def simulate(spec: RunSpec) -> dict[str, np.ndarray]:
         ),
         "hit_peak_force": np.array([r.peak_force for r in recs], dtype=float),
         "hit_status": np.array([r.status for r in recs], dtype=str),
-        "hit_jt_per_newton": per_newton,
+        "hit_load": load,
         "spec": np.array(json.dumps(asdict(spec))),
     }
 

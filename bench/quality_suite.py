@@ -50,6 +50,10 @@ def calibration_suite() -> list[RunSpec]:
     """Runs kept apart for fitting (seeds < 100)."""
     runs = _free_runs(MOTIONS, [10, 12, 13], True, 1.5, "calibrate")
     runs += _free_runs(MOTIONS, [11, 14, 15, 16], False, 1.0, "calibrate")
+    # Teleop's rare residual peaks (a brake starting in an awkward pose) need more of it
+    # than the other motions: 10 more minutes mounted, 2 standing.
+    runs += _free_runs(("teleop",), [30, 31, 32, 33, 34], True, 2.0, "calibrate")
+    runs += _free_runs(("teleop",), [35, 36], False, 1.0, "calibrate")
     runs += _hit_runs(MOTIONS, [20], True, "calibrate")
     return runs
 

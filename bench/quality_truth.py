@@ -1,21 +1,30 @@
 """Ground truth of a hit for scoring: its load path and whether any joint can feel it.
 
 A hit is *observable* where some joint's Jᵀ F at contact exceeds its torque
-noise (`K_SIGMA` standard deviations of the reading). F is the hit's peak
-contact force along its direction of travel, applied at its aim point; J the
-point's Jacobian (`mujoco.mj_jac`) at the end of the first cycle with contact.
-On a free-standing robot the feet carry the load: the wrench the force puts on
-the pelvis is shared equally by the two stance legs, each holding it with its
-foot fixed (τ_leg = −½ J_footᵀ W, J_foot taken at the pelvis origin).
+noise (`K_SIGMA` standard deviations of the reading). F are the forces the hit
+really exerts, every physics step: each mallet contact's force (`mj_contactForce`,
+all 3 components) at its contact point, J that point's Jacobian (`mujoco.mj_jac`)
+on the link touched. Jᵀ F is averaged over each control cycle, the period at
+which the torque is read (a 1 ms spike inside an 8 ms cycle moves no reading as
+far as its peak suggests), and a hit's load on a joint is the largest cycle mean
+of |Jᵀ F|. On a free-standing robot the feet carry the load: the wrench the
+force puts on the pelvis is shared equally by the two stance legs, each holding
+it with its foot fixed (τ_leg = −½ J_footᵀ W, J_foot taken at the pelvis origin).
+
+(The campaign's first reports took the peak normal force along the direction of
+travel at the aim point: near a joint's axis, where a 2 mm lever decides, that
+called hits observable that the joint could not feel, and the reverse.)
 """
 
 from __future__ import annotations
+
+import math
 
 import mujoco
 import numpy as np
 
 from detector.scoring import HitTruth
-from sim import robot
+from sim import HitForce, HitRecord, robot
 from sim.config import SimConfig
 
 #: A joint feels a force when |Jᵀ F| exceeds this many standard deviations of its reading.
@@ -30,7 +39,7 @@ def torque_sigma(cfg: SimConfig) -> np.ndarray:
 
 
 class Observer:
-    """Computes Jᵀ·direction (N·m per N) for a hit in a running simulator."""
+    """Computes the joint torques (29,) of a force on a link in a running simulator."""
 
     def __init__(self, sim) -> None:
         m = sim.model
@@ -41,10 +50,11 @@ class Observer:
         self._jp = np.zeros((3, m.nv))
         self._jr = np.zeros((3, m.nv))
 
-    def per_newton(self, link: str, point, direction) -> np.ndarray:
-        """(29,) joint torque per newton of force along `direction` at `point` (world)."""
+    def torques(self, link: str, point, force) -> np.ndarray:
+        """(29,) N·m: the joint torques of `force` (3,) N at `point` (3,) m on `link`, world
+        frame (the stance legs' share included on a free-standing robot)."""
         m, d, jp, jr = self.m, self.d, self._jp, self._jr
-        f = np.asarray(direction, dtype=float)
+        f = np.asarray(force, dtype=float)
         x = np.asarray(point, dtype=float)
         mujoco.mj_jac(m, d, jp, jr, x, m.body(link).id)
         tau = jp[:, self.dofs].T @ f
@@ -57,6 +67,40 @@ class Observer:
         return tau
 
 
+class HitLoads:
+    """A `Simulator.watch_hit_forces` hook: per hit, the largest control-cycle mean of
+    |Jᵀ F| on each joint, (29,) N·m (`peak`)."""
+
+    def __init__(self, sim) -> None:
+        self.obs = Observer(sim)
+        self.dt, self.substeps = sim.cfg.control_dt, sim.cfg.substeps
+        self._cycle: dict[int, tuple[int, np.ndarray]] = {}  # hit id -> (cycle, Σ Jᵀ F)
+        self._peak: dict[int, np.ndarray] = {}
+
+    def __call__(self, rec: HitRecord, t0: float, forces: list[HitForce]) -> None:
+        tau = np.zeros(len(self.obs.dofs))
+        for f in forces:
+            tau += self.obs.torques(f.link, f.point, f.force)
+        cycle = math.floor(t0 / self.dt + 1e-6)
+        held = self._cycle.get(rec.hit_id)
+        if held is not None and held[0] == cycle:
+            held[1][:] += tau
+            return
+        self._fold(rec.hit_id)
+        self._cycle[rec.hit_id] = (cycle, tau)
+
+    def _fold(self, hit_id: int) -> None:
+        held = self._cycle.pop(hit_id, None)
+        if held is not None:
+            mean = np.abs(held[1]) / self.substeps
+            self._peak[hit_id] = np.maximum(self._peak.get(hit_id, 0.0), mean)
+
+    def peak(self, hit_id: int) -> np.ndarray:
+        """(29,) N·m; zeros for a hit that exerted nothing (a miss)."""
+        self._fold(hit_id)
+        return self._peak.get(hit_id, np.zeros(len(self.obs.dofs)))
+
+
 def hit_truth_arrays(arrays: dict, standing: bool, group: str) -> list[HitTruth]:
     """The `HitTruth`s of a stored run (`bench.quality_runs.simulate` arrays)."""
     cfg = SimConfig(mounted=not standing)
@@ -65,7 +109,7 @@ def hit_truth_arrays(arrays: dict, standing: bool, group: str) -> list[HitTruth]
     for i in range(len(arrays["hit_id"])):
         tc = float(arrays["hit_t_contact"][i])
         link = str(arrays["hit_link"][i])
-        jtf = arrays["hit_jt_per_newton"][i] * float(arrays["hit_peak_force"][i])
+        jtf = arrays["hit_load"][i]
         out.append(
             HitTruth(
                 hit_id=int(arrays["hit_id"][i]),

@@ -17,7 +17,9 @@ from .residual import (
     check_terms,
     check_threshold,
     fuse_modes,
+    recent_peak,
     residual_flags,
+    residual_limit,
     residual_series,
     servo_settings,
 )
@@ -151,7 +153,17 @@ def _residual(
         tau, mom, bet, cfg.residual_gain, cfg.residual_median, cfg.dt, gate, kp, kv, limit,
         q=q, qd=qd, q_des=q_des,
     )  # fmt: skip
-    flag = residual_flags(r, valid, thr, cfg.residual_margin)
+    static = cfg.residual_margin * thr
+    cycles = cfg.adaptive_cycles
+    if cycles:
+        grace = None
+        if cfg.grace > 0:
+            grace = np.asarray(grace_series(q_des, cfg)[0].any(axis=1))
+        c, floor = cfg.residual_adaptive, cfg.residual_adaptive_floor
+        limit = residual_limit(static, recent_peak(r, cycles), grace, c, floor)
+    else:
+        limit = static
+    flag = residual_flags(r, valid, limit)
     return r, flag, ~(np.isfinite(mom) & np.isfinite(bet))
 
 

@@ -30,6 +30,17 @@ Mode = Literal["conditions", "residual", "either", "both"]
 MAX_WINDOW = 250
 #: Upper bound on the Hampel filter's local window, samples.
 MAX_HAMPEL_WINDOW = 31
+#: Upper bound on the residual's glitch median, samples.
+MAX_RESIDUAL_MEDIAN = 9
+#: Upper bounds of the adaptive residual limit: its factor, its history (s; a step takes
+#: the largest of window/dt values per joint) and its floor (N·m).
+MAX_ADAPTIVE, MAX_ADAPTIVE_WINDOW, MAX_ADAPTIVE_FLOOR = 100.0, 2.0, 1e4
+#: The range of every integer setting: what validation and the API's schema both bound.
+INT_RANGES: dict[str, tuple[int, int]] = {
+    "window": (3, MAX_WINDOW),
+    "hampel_window": (1, MAX_HAMPEL_WINDOW),
+    "residual_median": (1, MAX_RESIDUAL_MEDIAN),
+}
 #: Upper bound on window × hampel_window (samples sorted per joint at a block recompute).
 MAX_WINDOW_WORK = 1000
 #: Upper bounds on `scale` and on `floor` per condition (C1 rad per cycle, C2 rad, C3
@@ -129,6 +140,15 @@ class DetectorConfig:
     residual_servo_kv: tuple[float, ...] | None = None
     #: The servos' torque limits, N·m (the law is clipped to them); None = unlimited.
     residual_servo_limit: tuple[float, ...] | None = None
+    #: Factor c of the adaptive residual limit (0 = off): outside a grace, a joint's limit
+    #: margin·threshold is lowered to max(residual_adaptive_floor, c·P), P its largest |r|
+    #: over the last `residual_adaptive_window` s, never raised: a joint whose residual
+    #: has been quiet flags a smaller rise than the worst calibrated motion allows.
+    residual_adaptive: float = 0.0
+    #: s of residual history behind P (at least one cycle, at most 2 s).
+    residual_adaptive_window: float = 0.5
+    #: N·m: the adaptive limit never goes below this.
+    residual_adaptive_floor: float = 0.1
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -201,10 +221,12 @@ class DetectorConfig:
             )
         set_(self, "residual_margin", _positive_float("residual_margin", self.residual_margin))
         set_(self, "residual_median", _int("residual_median", self.residual_median))
-        if not 1 <= self.residual_median <= 9 or self.residual_median % 2 == 0:
+        if not 1 <= self.residual_median <= MAX_RESIDUAL_MEDIAN or self.residual_median % 2 == 0:
             raise ValueError(
-                f"residual_median must be an odd number from 1 to 9, got {self.residual_median}"
+                f"residual_median must be an odd number from 1 to {MAX_RESIDUAL_MEDIAN}, "
+                f"got {self.residual_median}"
             )
+        self._check_adaptive()
         thr = self.residual_threshold
         if thr is not None:
             set_(self, "residual_threshold", _vector("residual_threshold", thr, positive=True))
@@ -233,6 +255,35 @@ class DetectorConfig:
                     f"residual_servo_limit) must have as many entries each, got {sizes}"
                     + ("" if lim is None else f" and {len(lim)}")
                 )
+
+    def _check_adaptive(self) -> None:
+        set_ = object.__setattr__
+        c = _nonneg_float("residual_adaptive", self.residual_adaptive)
+        if c != 0 and not 1 <= c <= MAX_ADAPTIVE:
+            raise ValueError(
+                f"residual_adaptive must be 0 (off) or from 1 to {MAX_ADAPTIVE:g}, got {c:g}"
+            )
+        set_(self, "residual_adaptive", c)
+        w = _positive_float("residual_adaptive_window", self.residual_adaptive_window)
+        if not self.dt <= w <= MAX_ADAPTIVE_WINDOW:
+            raise ValueError(
+                f"residual_adaptive_window must be from dt ({self.dt:g}) to "
+                f"{MAX_ADAPTIVE_WINDOW:g} s, got {w:g}"
+            )
+        set_(self, "residual_adaptive_window", w)
+        f = _positive_float("residual_adaptive_floor", self.residual_adaptive_floor)
+        if f > MAX_ADAPTIVE_FLOOR:
+            raise ValueError(
+                f"residual_adaptive_floor must be at most {MAX_ADAPTIVE_FLOOR:g} N·m, got {f:g}"
+            )
+        set_(self, "residual_adaptive_floor", f)
+
+    @property
+    def adaptive_cycles(self) -> int:
+        """Cycles of residual history behind the adaptive limit (0 when it is off)."""
+        if self.residual_adaptive == 0:
+            return 0
+        return max(1, round(self.residual_adaptive_window / self.dt))
 
     @property
     def uses_residual(self) -> bool:

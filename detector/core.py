@@ -13,11 +13,13 @@ from .config import MAX_HAMPEL_WINDOW, DetectorConfig
 from .identify import identify
 from .output import Series, StepOutput, empty_arrays
 from .residual import (
+    RecentPeak,
     ResidualObserver,
     check_terms,
     check_threshold,
     fuse_modes,
     residual_flags,
+    residual_limit,
     servo_settings,
 )
 from .sliding import SlidingHampel
@@ -68,6 +70,7 @@ class Detector:
         self._kprm = _kernel.params(self._cfg)
         self._alloc(self._cfg.window)
         self._obs: ResidualObserver | None = None
+        self._peak: RecentPeak | None = None
         self._setup_residual(self._cfg)
 
     def _alloc(self, window: int) -> None:
@@ -120,7 +123,7 @@ class Detector:
     def reset(self) -> None:
         """Forget all samples: start-up begins again."""
         self._alloc(self._cfg.window)
-        self._obs = None
+        self._obs = self._peak = None
         self._setup_residual(self._cfg)
 
     def _setup_residual(self, cfg: DetectorConfig) -> None:
@@ -128,6 +131,11 @@ class Detector:
         margin or thresholds, new (re-anchored) when the median changes; none otherwise."""
         self._thr = check_threshold(cfg.residual_threshold, self._n)
         servo = servo_settings(cfg, self._n)
+        cycles = cfg.adaptive_cycles if cfg.uses_residual else 0
+        if not cycles:
+            self._peak = None
+        elif self._peak is None or self._peak.cycles != cycles:
+            self._peak = RecentPeak(self._n, cycles)  # P from the next `cycles` outputs on
         if not cfg.uses_residual:
             self._obs = None
         elif self._obs is None or self._obs.median != cfg.residual_median:
@@ -137,6 +145,24 @@ class Detector:
         else:
             self._obs.set_gain(cfg.residual_gain, cfg.dt)
             self._obs.set_servo(*servo)
+
+    def _limit(self, r: np.ndarray, q_des: np.ndarray) -> np.ndarray:
+        """This cycle's limit on |r| (`residual_limit`); pushes `r` into the recent peak.
+        Call before this cycle's sample is pushed (the grace reads the history)."""
+        if self._thr is None:  # never: a residual mode's config requires the threshold
+            raise RuntimeError("residual observer without a residual_threshold")
+        cfg, static = self._cfg, np.asarray(self._cfg.residual_margin * self._thr)
+        if self._peak is None:
+            return static
+        grace = None
+        if cfg.grace > 0:
+            g = grace_cycles(cfg)
+            pd = np.concatenate([self._latest(g + 2)[3], q_des[:, None]], axis=1)
+            grace = np.asarray(grace_step(pd, cfg)[0].any())
+        c, floor = cfg.residual_adaptive, cfg.residual_adaptive_floor
+        limit = residual_limit(static, self._peak.peak(), grace, c, floor)
+        self._peak.push(r)
+        return limit
 
     def reconfigure(self, cfg: DetectorConfig) -> None:
         """Apply new settings from the next cycle on, keeping the stored samples.
@@ -234,9 +260,7 @@ class Detector:
             bet = check_terms("beta", beta, shape, cfg.mode)
             r, valid = self._obs.step(sig[2], mom, bet, sig[0], sig[1], sig[3])
             rfault = ~(np.isfinite(mom) & np.isfinite(bet))
-            if self._thr is None:  # never: a residual mode's config requires the threshold
-                raise RuntimeError("residual observer without a residual_threshold")
-            res = (r, residual_flags(r, valid, self._thr, cfg.residual_margin), rfault)
+            res = (r, residual_flags(r, valid, self._limit(r, sig[3])), rfault)
         if self._impl is not None:
             out = _kernel.unpack(self._run_kernel([s[None] for s in sig]), 0)
             _with_residual(out, res, cfg.mode, k >= m)

@@ -28,8 +28,15 @@ reading is only taken for a glitch if it is also farther than the gate from the 
 kept reading: a servo pinned at its torque limit departs from the (unclipped) law, not
 from its previous reading.
 
-A joint's flag: `|r_k| > margin · threshold_j` (N·m, per joint, fitted on contact-free runs
-by `jointguard calibrate`).
+A joint's flag: `|r_k| > L_j,k`, its limit `L = margin · threshold_j` (N·m, per joint,
+fitted on contact-free runs by `jointguard calibrate`). The adaptive limit (option, factor
+`c = residual_adaptive > 0`): with `P_j,k` the largest `|r_j|` of the `W` outputs before
+cycle `k` (`W` = `residual_adaptive_window` / dt; none before `W` outputs exist),
+`L_j,k = min(margin · threshold_j, max(floor, c · P_j,k))` unless some joint is in a
+grace at `k` (a commanded change, `detector.command`), where `L` stays static. The static
+threshold is set by the worst calibrated motion; a joint whose residual has stayed low
+for `W` (rest, a slow motion) flags a rise `c` times its recent level, while the model's
+error grows with the motion and the commanded changes that make it jump are in a grace.
 
 Non-finite input (τ, p or β of a joint, or of any sample inside its median window): that
 joint's update is skipped, its `r` is held, its flag is False, and its next finite cycle
@@ -43,11 +50,21 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.ndimage import maximum_filter1d
 
 from . import _kernel
 from .arrays import check_sample
 
-__all__ = ["MAX_GATED", "ResidualObserver", "gate_torque", "median_window", "residual_series"]
+__all__ = [
+    "MAX_GATED",
+    "RecentPeak",
+    "ResidualObserver",
+    "gate_torque",
+    "median_window",
+    "recent_peak",
+    "residual_limit",
+    "residual_series",
+]
 
 #: Readings replaced in a row at most by the servo gate (glitches are single samples; two in a
 #: row on a joint happen about once a minute over 29 joints, three about once in 10 hours).
@@ -237,11 +254,55 @@ def residual_series(
     return r_out, valid
 
 
-def residual_flags(
-    r: np.ndarray, valid: np.ndarray, threshold: np.ndarray, margin: float
+def residual_flags(r: np.ndarray, valid: np.ndarray, limit: np.ndarray) -> np.ndarray:
+    """`(…, n)` bool: `valid & (|r| > limit)` (`residual_limit`)."""
+    return valid & (np.abs(r) > limit)
+
+
+class RecentPeak:
+    """Streaming `P`: the largest |r| of each joint over the last `cycles` outputs."""
+
+    def __init__(self, n: int, cycles: int) -> None:
+        self.cycles = int(cycles)
+        self._buf = np.zeros((self.cycles, int(n)))
+        self._i = 0
+        self._count = 0
+
+    def peak(self) -> np.ndarray | None:
+        """`(n,)` N·m, or None while fewer than `cycles` outputs were pushed."""
+        return self._buf.max(axis=0) if self._count >= self.cycles else None
+
+    def push(self, r: np.ndarray) -> None:
+        self._buf[self._i] = np.abs(r)
+        self._i = (self._i + 1) % self.cycles
+        self._count += 1
+
+
+def recent_peak(r: np.ndarray, cycles: int) -> np.ndarray:
+    """`(T, n)`: `P` of every cycle of a run (`RecentPeak.peak` before each push), NaN for
+    the first `cycles` cycles."""
+    out = np.full(r.shape, np.nan)
+    if len(r) > cycles:
+        # The running max over [k − cycles + 1, k], shifted by one: cycles before k only.
+        run = maximum_filter1d(np.abs(r), size=cycles, axis=0, origin=(cycles - 1) // 2)
+        out[cycles:] = run[cycles - 1 : -1]
+    return out
+
+
+def residual_limit(
+    static: np.ndarray, peak: np.ndarray | None, grace: np.ndarray | None, c: float, floor: float
 ) -> np.ndarray:
-    """`(…, n)` bool: `valid & (|r| > margin · threshold)`."""
-    return valid & (np.abs(r) > margin * threshold)
+    """The limit `L` on |r|, `(…, n)`: `static` (`margin · threshold`, `(n,)`), lowered to
+    `max(floor, c · peak)` where `peak` is finite and no joint is in grace (`grace`
+    `(…,)` bool, None: none). `peak` None or `c` 0: `static` as it is."""
+    if peak is None or c == 0:
+        return static
+    with np.errstate(invalid="ignore"):
+        low = np.minimum(static, np.maximum(floor, c * peak))
+        use = np.isfinite(peak)
+    if grace is not None:
+        use &= ~np.asarray(grace)[..., None]
+    return np.where(use, low, static)
 
 
 def fuse_modes(conditions_flag: np.ndarray, residual_flag: np.ndarray, mode: str) -> np.ndarray:

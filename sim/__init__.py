@@ -19,6 +19,8 @@ from .mallet import (
     INTENSITY_SPEED,
     MAX_PENDING_HITS,
     HitCapacityError,
+    HitForce,
+    HitForceHook,
     HitRecord,
     intensity_of,
 )
@@ -36,6 +38,8 @@ __all__ = [
     "MAX_PENDING_HITS",
     "MOTIONS",
     "HitCapacityError",
+    "HitForce",
+    "HitForceHook",
     "HitMode",
     "HitRecord",
     "HitSpec",

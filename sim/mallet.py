@@ -19,7 +19,7 @@ see :data:`INTENSITY_SPEED`, :data:`INTENSITY_IMPULSE`.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -77,6 +77,21 @@ MAX_PENDING_HITS = 16
 HIT_HORIZON = 60.0
 #: Ground-truth records kept (the oldest finished ones go first).
 MAX_HIT_RECORDS = 1000
+
+
+@dataclass(frozen=True)
+class HitForce:
+    """A hit's force on a link during one physics step: ``point`` (3,) and ``force`` (3,)
+    in the world frame (m, N: the force on the link)."""
+
+    link: str
+    point: np.ndarray
+    force: np.ndarray
+
+
+#: Called after every physics step in which a hit acts, with the step's start time (s of
+#: the session clock) and its forces; the step's kinematics are still in `MjData`.
+HitForceHook = Callable[["HitRecord", float, list[HitForce]], None]
 
 
 class HitCapacityError(ValueError):
@@ -140,6 +155,7 @@ class _Flight:
     leave_at: float | None = None
     body: int = -1
     local_point: np.ndarray | None = None
+    applied: HitForce | None = None  # pulse: this step's force
 
 
 def _vector(value, name: str) -> np.ndarray:
@@ -150,6 +166,9 @@ def _vector(value, name: str) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {value!r}")
     return arr
+
+
+_NONE: tuple[float, list[str], list[HitForce]] = (0.0, [], [])
 
 
 class HitManager:
@@ -179,6 +198,8 @@ class HitManager:
         self._pulse_bodies: set[int] = set()
         self._next_id = 1
         self._reaim: dict[int, object] = {}
+        #: Ground truth of where the forces act (`Simulator.watch_hit_forces`); None: off.
+        self.force_hook: HitForceHook | None = None
         for i in range(len(names)):
             self._park(i)
 
@@ -420,6 +441,7 @@ class HitManager:
             rot = d.xmat[f.body].reshape(3, 3)
             point = d.xpos[f.body] + rot @ f.local_point
             force = f.forces[f.step] * np.asarray(f.record.direction)
+            f.applied = HitForce(f.record.link, point, force)
             d.xfrc_applied[f.body, :3] += force
             d.xfrc_applied[f.body, 3:] += np.cross(point - d.xipos[f.body], force)
             self._pulse_bodies.add(f.body)
@@ -439,12 +461,14 @@ class HitManager:
                     rec.impulse += float(f.forces[f.step]) * dt
                     if rec.link not in rec.contact_links:
                         rec.contact_links.append(rec.link)
+                    if self.force_hook is not None and f.applied is not None:
+                        self.force_hook(rec, t0, [f.applied])
                 f.step += 1
                 if f.step >= len(f.forces):
                     rec.t_end, rec.status = round(t0 + dt, 9), "done"
                     done.append(f)
                 continue
-            total, links = forces.get(f.mallet if f.mallet is not None else -1, (0.0, []))
+            total, links, acting = forces.get(f.mallet if f.mallet is not None else -1, _NONE)
             if f.leave_at is not None:
                 if t0 >= f.leave_at:
                     done.append(f)
@@ -455,6 +479,8 @@ class HitManager:
                 rec.peak_force = max(rec.peak_force, total)
                 rec.impulse += total * dt
                 f.last_contact, f.gap_steps = t0, 0
+                if self.force_hook is not None:
+                    self.force_hook(rec, t0, acting)
                 for name in links:
                     if name not in rec.contact_links:
                         rec.contact_links.append(name)
@@ -483,26 +509,32 @@ class HitManager:
         self.m.geom_contype[self.mallet_geom[f.mallet]] = 0
         f.leave_at = t_end + LEAVE_TIME
 
-    def _mallet_forces(self) -> dict[int, tuple[float, list[str]]]:
-        """Per busy mallet index: summed contact normal force (N) and the links touched."""
+    def _mallet_forces(self) -> dict[int, tuple[float, list[str], list[HitForce]]]:
+        """Per busy mallet index: summed contact normal force (N), the links touched and,
+        while a `force_hook` listens, each contact's force on its link."""
         d = self.d
         if d.ncon == 0:
             return {}
         pairs = d.contact.geom[: d.ncon]
-        out: dict[int, tuple[float, list[str]]] = {}
+        out: dict[int, tuple[float, list[str], list[HitForce]]] = {}
         for idx, g in enumerate(self.mallet_geom):
             if not self.mallet_busy[idx]:
                 continue
             rows = np.flatnonzero((pairs[:, 0] == g) | (pairs[:, 1] == g))
             if len(rows) == 0:
                 continue
-            total, links = 0.0, []
+            total, links, acting = 0.0, [], []
             for r in rows:
                 mujoco.mj_contactForce(self.m, d, int(r), self._force6)
                 total += self._force6[0]
                 other = pairs[r, 1] if pairs[r, 0] == g else pairs[r, 0]
                 links.append(self._geom_link[other])
-            out[idx] = (max(total, 0.0), links)
+                if self.force_hook is not None:
+                    # The contact frame's rows are its axes; the force is geom1's on geom2.
+                    world = d.contact.frame[r].reshape(3, 3).T @ self._force6[:3]
+                    on_link = world if pairs[r, 0] == g else -world
+                    acting.append(HitForce(links[-1], d.contact.pos[r].copy(), on_link))
+            out[idx] = (max(total, 0.0), links, acting)
         return out
 
     def _park(self, index: int) -> None:

@@ -386,7 +386,8 @@ def detector_calibration(mounted: bool = True, *, residual: bool = False) -> dic
 
     The residual part: the observer of ``jointguard calibrate`` (servo-lag terms, glitch
     gate) and per-joint thresholds, 1.5 × the largest contact-free residual over all the
-    calibration runs.
+    calibration runs, lowered outside a grace to 3 × a joint's largest residual of the
+    last 0.5 s (``residual_adaptive``, at least 0.1 N·m).
     """
     return dict(_shipped(mounted)) if residual else signal_settings(_shipped(mounted))
 

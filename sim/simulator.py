@@ -19,7 +19,7 @@ from . import motions as _motions
 from . import robot
 from .config import SimConfig
 from .hitspec import DEFAULT_INTENSITY, HitMode, HitSpec, Intensity
-from .mallet import HitManager, HitRecord
+from .mallet import HitForceHook, HitManager, HitRecord
 from .model import build_model
 from .obstacles import ObstaclePose, ObstacleSpec
 from .obstacles_pool import ObstaclePool
@@ -92,6 +92,11 @@ class Simulator:
         self._hits = HitManager(m, self.data, cfg)
         self._obstacles = ObstaclePool(m, self.data, cfg.control_dt)
         self._path = PathHistory(len(self.joints), cfg.control_dt)  # for `retract`
+        # Ground truth of self-contact at every physics step (`watch_self_contact`).
+        self._link_body = np.zeros(m.nbody, dtype=bool)
+        self._link_body[[m.body(name).id for name in robot.LINKS]] = True
+        self._watch_self = False
+        self._touched = False
         self._cycle = 0
         self._motion = "idle"
         self._motion_t0 = 0.0
@@ -149,7 +154,8 @@ class Simulator:
         obstacles = self._obstacles.active
         if obstacles:
             self._obstacles.start_cycle(t0)
-        if self._hits.active or obstacles:
+        watch, self._touched = self._watch_self, False
+        if self._hits.active or obstacles or watch:
             hits = self._hits.active
             for k in range(cfg.substeps):
                 if hits:
@@ -159,6 +165,9 @@ class Simulator:
                     self._hits.after_step(_ns(t0 + k * cfg.timestep))
                 if obstacles:
                     self._obstacles.after_step(_ns(t0 + k * cfg.timestep))
+                if watch and d.ncon and not self._touched:
+                    pairs = m.geom_bodyid[d.contact.geom[: d.ncon]]
+                    self._touched = bool(self._link_body[pairs].all(axis=1).any())
             if obstacles:
                 self._obstacles.end_cycle()
         else:
@@ -329,6 +338,13 @@ class Simulator:
         """Queue the hit `spec` (see `Simulator.hit`); returns its ``hit_id``."""
         return self.hit(**spec.sim_kwargs())
 
+    def watch_hit_forces(self, hook: HitForceHook | None) -> None:
+        """Call ``hook(record, t0, forces)`` after every physics step in which a hit acts
+        (a mallet's contacts, a pulse's force; `HitForce`, world frame), while the step's
+        kinematics are in ``data`` (for ``mj_jac``); None stops it. Ground truth for
+        benchmarks: a hook slows contact steps down."""
+        self._hits.force_hook = hook
+
     @property
     def pending_hits(self) -> int:
         """Hits waiting for their launch time or a free mallet."""
@@ -396,6 +412,19 @@ class Simulator:
                 )
             )
         return out
+
+    def watch_self_contact(self, on: bool = True) -> None:
+        """Check for self-contact after every physics step of each cycle (not only at the
+        cycle's end, where a touch of a few ms between two samples is missed); read it
+        from `self_contact_in_cycle`. Ground truth for benchmarks: it costs the one-call
+        physics step of a plain cycle."""
+        self._watch_self = bool(on)
+
+    @property
+    def self_contact_in_cycle(self) -> bool:
+        """Whether two robot links touched at any physics step of the last cycle (needs
+        `watch_self_contact`; False otherwise)."""
+        return self._touched
 
     def self_contacts(self) -> list[tuple[str, str]]:
         """Pairs of robot links touching each other now (should be empty in any motion)."""

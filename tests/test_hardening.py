@@ -115,6 +115,22 @@ def test_costly_or_coerced_settings_are_refused(api, body, field):
     assert api.get("/api/config").json() == cfg
 
 
+@pytest.mark.parametrize(
+    ("field", "value", "limit"), [("window", 10**12, "250"), ("residual_median", 11, "9")]
+)
+def test_an_integer_out_of_range_is_told_its_settings_range(api, field, value, limit):
+    r = api.put("/api/config", json={field: value})
+    assert r.status_code == 422, r.text
+    (err,) = r.json()["detail"]
+    assert err["loc"][-1] == field and limit in err["msg"], err  # not a parser's 2**31
+    schema = api.get("/openapi.json").json()["components"]["schemas"]
+    assert any(
+        s.get("properties", {}).get(field, {}).get("anyOf", [{}])[0].get("maximum") == int(limit)
+        or s.get("properties", {}).get(field, {}).get("maximum") == int(limit)
+        for s in schema.values()
+    )
+
+
 def test_combined_changes_are_checked_as_a_whole_and_get_put_round_trips(api):
     cfg = api.get("/api/config").json()
     # hampel_window 25 > the old window (20): valid only together with the new window.

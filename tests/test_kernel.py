@@ -107,15 +107,25 @@ def test_kernel_equals_numpy_on_random_series(sig, cfg):
     cfg=every_option(),
     mode=st.sampled_from(["residual", "either", "both"]),
     seed=st.integers(0, 2**16),
+    adaptive=st.sampled_from([0.0, 1.0, 3.0]),
+    history=st.integers(1, 12),
 )
-def test_kernel_equals_numpy_in_the_residual_modes(sig, cfg, mode, seed):
+def test_kernel_equals_numpy_in_the_residual_modes(sig, cfg, mode, seed, adaptive, history):
     t, n = sig[0].shape
     rng = np.random.default_rng(seed)
     momentum = rng.normal(0, 0.05, (t, n)).cumsum(axis=0)
     beta = rng.normal(0, 1.0, (t, n))
-    cfg = cfg.replace(mode=mode, residual_threshold=(0.5,) * n, residual_median=3)
+    cfg = cfg.replace(
+        mode=mode,
+        residual_threshold=(0.5,) * n,
+        residual_median=3,
+        residual_adaptive=adaptive,
+        residual_adaptive_window=history * cfg.dt,
+        residual_adaptive_floor=0.05,
+    )
     with kernel("numpy"):
         ref = detect(*sig, cfg, momentum=momentum, beta=beta)
+        _same(_stream(sig, cfg, momentum, beta), ref)
     with kernel("numba"):
         _same(detect(*sig, cfg, momentum=momentum, beta=beta), ref)
         _same(_stream(sig, cfg, momentum, beta), ref)

@@ -4,10 +4,12 @@ report with plots."""
 
 import re
 
+import numpy as np
 import pytest
 
 from bench import quality
-from bench.quality_runs import RunSpec, cache_path, load, simulate_cached
+from bench.quality_runs import RunSpec, cache_path, load, simulate, simulate_cached
+from sim import robot
 
 
 @pytest.fixture(scope="module")
@@ -29,6 +31,8 @@ def test_the_quick_campaign_writes_a_report_with_every_setting(campaign):
         "command-aware",
         "residual",
         "either",
+        "residual-adaptive",
+        "either-adaptive",
         "torque-contact",
         "torque-collision",
     ):
@@ -67,5 +71,78 @@ def test_a_cached_run_holds_signals_and_ground_truth(tmp_path):
     assert a["q"].shape == a["q_des"].shape == (500, 29)  # 1 s warm-up + 3 s
     assert a["hit_status"].tolist() == ["done"]
     assert 1.0 < a["hit_t_contact"][0] - 1.0 < 1.2  # launched 1 s after the warm-up
-    assert abs(a["hit_jt_per_newton"][0]).max() > 0.05  # the wrist's load reaches the arm
+    arm = [i for i, j in enumerate(robot.JOINTS) if j.name.startswith("r_arm_")]
+    legs = [i for i, j in enumerate(robot.JOINTS) if "_leg_" in j.name]
+    assert a["hit_load"][0, arm].max() > 1.0  # N·m: the wrist's load reaches the arm
+    assert a["hit_load"][0, legs].max() == 0.0  # mounted: the pelvis holds it, not the legs
     assert simulate_cached(spec, tmp_path).stat().st_mtime == path.stat().st_mtime
+
+
+def test_hit_loads_are_the_largest_cycle_mean_of_the_joint_torques():
+    from bench.quality_truth import HitLoads
+    from sim import HitForce, SimConfig, Simulator
+
+    s = Simulator(SimConfig(seed=3))
+    s.step()
+    loads = HitLoads(s)
+    rec = type("Rec", (), {"hit_id": 7})()
+    point = s.data.xpos[s.model.body("r_arm_wr_p_link").id].copy()
+    push = HitForce("r_arm_wr_p_link", point, np.array([0.0, 0.0, 10.0]))
+    tau = loads.obs.torques(push.link, push.point, push.force)
+    assert np.abs(tau).max() > 0.1
+    dt, n = s.cfg.timestep, s.cfg.substeps
+    loads(rec, 8 * s.cfg.control_dt, [push])  # one step of a cycle: 1/n of its mean
+    loads(rec, 8 * s.cfg.control_dt + dt, [push, push])  # same cycle: 3 steps' worth
+    loads(rec, 9 * s.cfg.control_dt, [push])  # the next cycle: smaller
+    np.testing.assert_allclose(loads.peak(7), 3 * np.abs(tau) / n)
+    assert not loads.peak(8).any()  # a hit that exerted nothing
+
+
+def test_an_either_setting_is_scored_on_exactly_the_flags_detect_gives(campaign):
+    """score_file ORs two cached halves of an `either` setting: the residual half keeps
+    what its flag reads of the rest (the adaptive limit's grace)."""
+    from bench.quality_score import score_file, terms
+    from bench.quality_settings import ADAPTIVE, BY_NAME, Fitted
+    from detector import detect
+
+    _, cache, _ = campaign
+    path = sorted(p for p in cache.glob("report-teleop-*free*.npz"))[0]
+    fitted = Fitted(tuple([3.0] * len(robot.JOINTS)), 3.0, True)
+    cfg = BY_NAME["either-adaptive"].build(fitted)
+    assert cfg is not None and cfg.grace == ADAPTIVE["grace"] > 0
+    # A touchy limit (any new peak flags), so that the grace decides many flags.
+    cfg = cfg.replace(residual_adaptive=1.0, residual_adaptive_floor=0.01)
+    a = load(path)
+    p, beta = terms(path)
+    whole = detect(a["q"], a["qd"], a["tau"], a["q_des"], cfg, momentum=p, beta=beta)
+    _, _, packed = score_file(path, {"x": cfg})
+    start = len(a["t"]) - packed["x"].shape[0]
+    flags = np.unpackbits(packed["x"], axis=1, count=len(robot.JOINTS)).astype(bool)
+    np.testing.assert_array_equal(flags, whole.collision[start:])
+    # The case exercises the grace: without it the residual's adaptive limit flags more.
+    res = cfg.replace(mode="residual")
+    sig = (a["q"], a["qd"], a["tau"], a["q_des"])
+    graced = detect(*sig, res, momentum=p, beta=beta).collision[start:]
+    ungraced = detect(*sig, res.replace(grace=0.0), momentum=p, beta=beta).collision[start:]
+    assert ungraced.sum() > graced.sum()
+
+
+def test_a_touch_between_two_samples_is_a_self_contact():
+    """Held-out teleop, seed 400: the right wrist brushes the thigh for 7 physics steps
+    inside one 8 ms cycle, with no contact at either cycle's end; the detector flags it,
+    so the campaign must know it for a contact, not score a false alarm."""
+    a = simulate(RunSpec("teleop", 400, True, 60.45, (), "holdout"))
+    k = int(np.searchsorted(a["t"], 61.42))
+    assert a["self_contact"][k - 1 : k + 1].any()
+    assert not a["self_contact"][k - 40 : k - 2].any()
+
+
+def test_held_out_seeds_are_none_of_the_campaigns():
+    from bench.quality_holdout import holdout_specs, main
+    from bench.quality_suite import full_suite
+
+    campaign = {(s.seed, s.mounted) for s in full_suite(minutes=30.0)}
+    held = holdout_specs(200) + holdout_specs(300)
+    assert len(held) == 2 * 6 * 10 and not {(s.seed, s.mounted) for s in held} & campaign
+    with pytest.raises(SystemExit):
+        main(["--base", "150"])  # a reported seed range is not held out

@@ -276,3 +276,134 @@ def test_config_round_trips_and_live_reconfigure_keeps_the_observer():
         b = live.step(q[k], qd[k], tau[k], q_des[k], momentum=p[k], beta=beta[k])
     assert np.isfinite(b.residual).all()
     np.testing.assert_allclose(a.residual, b.residual, atol=1e-3)  # converged to the same push
+
+
+# --- the adaptive limit (residual_adaptive) -------------------------------------------
+
+
+def _quiet_then_push(n_cycles=300, n=3, t_on=200, ext=(1.0, 0.0, 0.0), seed=1):
+    """A quiet residual (noise ~0.01 N·m) and a push of `ext` N·m from cycle `t_on`."""
+    rng = np.random.default_rng(seed)
+    tau = rng.normal(0, 0.01, (n_cycles, n))
+    beta = np.zeros((n_cycles, n))
+    ext_arr = np.zeros((n_cycles, n))
+    ext_arr[t_on:] = ext
+    p = np.cumsum((tau + ext_arr - beta) * DT, axis=0)
+    q = np.zeros((n_cycles, n))
+    return (q, q.copy(), tau, q.copy()), p, beta
+
+
+ADAPT = DetectorConfig(
+    mode="residual",
+    residual_threshold=(5.0, 5.0, 5.0),
+    residual_median=3,
+    residual_adaptive=3.0,
+    residual_adaptive_window=0.2,  # 25 cycles
+    residual_adaptive_floor=0.1,
+)
+
+
+def _first_flag(series, joint=0):
+    rows = np.flatnonzero(series.residual_flag[:, joint])
+    return int(rows[0]) if len(rows) else None
+
+
+def test_adaptive_limit_flags_a_push_far_below_the_static_threshold():
+    sig, p, beta = _quiet_then_push()
+    static = detect(*sig, ADAPT.replace(residual_adaptive=0.0), momentum=p, beta=beta)
+    adaptive = detect(*sig, ADAPT, momentum=p, beta=beta)
+    assert not static.residual_flag.any()  # 1 N·m never reaches 5
+    first = _first_flag(adaptive)
+    assert first is not None and 200 <= first <= 204
+    assert not adaptive.residual_flag[:200].any() and not adaptive.residual_flag[:, 1:].any()
+    # Once the push has been there for the window, it is the recent level: the flag ends.
+    assert not adaptive.residual_flag[200 + 60 :].any()
+
+
+def test_adaptive_limit_is_never_above_the_static_one_and_waits_for_its_history():
+    # A push at cycle 10, before 25 outputs exist: only the static threshold applies.
+    sig, p, beta = _quiet_then_push(t_on=10, ext=(6.0, 1.0, 0.0))
+    adaptive = detect(*sig, ADAPT, momentum=p, beta=beta)
+    static = detect(*sig, ADAPT.replace(residual_adaptive=0.0), momentum=p, beta=beta)
+    np.testing.assert_array_equal(adaptive.residual_flag[:, 1], False)  # 1 N·m early: no flag
+    # Where the static threshold flags, the adaptive one does too (min of the two).
+    assert (adaptive.residual_flag | ~static.residual_flag).all()
+
+
+def test_adaptive_limit_stays_static_in_a_grace():
+    sig, p, beta = _quiet_then_push()
+    graced = ADAPT.replace(grace=0.1)  # 12 cycles after each commanded change
+
+    def first_flag_with_step_at(k0):
+        q_des = sig[3].copy()
+        q_des[k0:, 2] += 1e-3  # a step in joint 2's command: changes at k0 .. k0 + 2
+        return _first_flag(detect(sig[0], sig[1], sig[2], q_des, graced, momentum=p, beta=beta))
+
+    # Joint 2's commanded change puts every joint's adaptive limit off: a push arriving in
+    # the grace meets the static threshold only (and is the recent level once it ends).
+    assert first_flag_with_step_at(195) is None
+    # A grace that ended before the push changes nothing.
+    assert 200 <= first_flag_with_step_at(170) <= 204
+
+
+@pytest.mark.parametrize("kernel_choice", ["numpy", "auto"])
+@pytest.mark.parametrize("grace", [0.0, 0.1])
+def test_adaptive_streaming_equals_batch_bit_for_bit(kernel_choice, grace):
+    from detector import _kernel
+
+    before = _kernel.name()
+    _kernel.use(kernel_choice)
+    try:
+        sig, p, beta = _quiet_then_push(ext=(1.0, 0.4, 0.0), seed=3)
+        p = p + np.r_[np.zeros(260), -0.5 * DT * np.arange(1, 41)][:, None] * [0, 0, 1]
+        q_des = sig[3].copy()
+        q_des[198:, 1] += 1e-3  # a commanded change as the push comes
+        q_des[230:, 0] -= 2e-3
+        glitch = np.where(np.arange(300) % 37 == 5, 3.0, 0.0)[:, None]
+        sig = (sig[0], sig[1], sig[2] + glitch, q_des)
+        cfg = ADAPT.replace(grace=grace, residual_adaptive=2.0, residual_adaptive_floor=0.05)
+        series = detect(*sig, cfg, momentum=p, beta=beta)
+        det = Detector(cfg, n_joints=3)
+        outs = [det.step(*(s[k] for s in sig), momentum=p[k], beta=beta[k]) for k in range(300)]
+        for key in ("residual", "residual_flag", "collision"):
+            np.testing.assert_array_equal(
+                np.array([getattr(o, key) for o in outs]), getattr(series, key), err_msg=key
+            )
+        # The case exercises the limit: it flags where the static threshold does not.
+        static = detect(*sig, cfg.replace(residual_adaptive=0.0), momentum=p, beta=beta)
+        assert series.residual_flag.sum() > static.residual_flag.sum()
+    finally:
+        _kernel.use(before)
+
+
+def test_adaptive_history_restarts_when_its_length_changes():
+    def first_flag(t_on):
+        sig, p, beta = _quiet_then_push(t_on=t_on)
+        det = Detector(ADAPT.replace(residual_adaptive_window=1.0), n_joints=3)  # 125 cycles
+        flags = []
+        for k in range(300):
+            if k == 190:  # 25 cycles of history from here on: the limit applies from 215
+                det.reconfigure(ADAPT)
+            out = det.step(*(s[k] for s in sig), momentum=p[k], beta=beta[k])
+            flags.append(out.residual_flag[0])
+        rows = np.flatnonzero(flags)
+        return int(rows[0]) if len(rows) else None
+
+    assert first_flag(205) is None
+    assert 230 <= first_flag(230) <= 234
+
+
+@pytest.mark.parametrize(
+    "kw, needle",
+    [
+        ({"residual_adaptive": 0.5}, "residual_adaptive must be 0 \\(off\\) or from 1 to 100"),
+        ({"residual_adaptive": -1}, "residual_adaptive must be >= 0"),
+        ({"residual_adaptive_window": 0.001}, "residual_adaptive_window must be from dt"),
+        ({"residual_adaptive_window": 5.0}, "residual_adaptive_window must be from dt"),
+        ({"residual_adaptive_floor": 0.0}, "residual_adaptive_floor must be > 0"),
+        ({"residual_adaptive_floor": 1e9}, "residual_adaptive_floor must be at most"),
+    ],
+)
+def test_adaptive_options_are_validated(kw, needle):
+    with pytest.raises(ValueError, match=needle):
+        DetectorConfig(**kw)

@@ -196,3 +196,48 @@ def test_times_are_to_the_ns():
     for key in ("t_request", "t_launch", "t_contact", "t_end"):
         assert rec[key] is not None and rec[key] == round(rec[key], 9), (key, rec[key])
         assert len(repr(rec[key]).split(".")[-1]) <= 9, (key, rec[key])
+
+
+def test_force_hook_reports_the_forces_on_the_link():
+    s = Simulator(SimConfig(seed=5))
+    seen = []
+    s.watch_hit_forces(lambda rec, t0, forces: seen.append((rec.hit_id, t0, forces)))
+    s.run(0.2)
+    hid = s.hit(WRIST, intensity="hard")
+    s.run(0.4)
+    (rec,) = s.hits
+    assert seen and {h for h, _, _ in seen} == {hid}
+    assert seen[0][1] == rec.t_contact  # the first step with contact
+    d = np.asarray(rec.direction)
+    totals = [sum(f.force for f in forces) for _, _, forces in seen]
+    # The force on the link pushes it along the swing, as hard as the normal forces add up.
+    assert all(t @ d > 0 for t in totals)
+    assert max(np.linalg.norm(t) for t in totals) >= rec.peak_force
+    assert {f.link for _, _, forces in seen for f in forces} <= set(rec.contact_links)
+    s.watch_hit_forces(None)
+    s.hit(WRIST, intensity="hard")
+    s.run(0.4)
+    assert {h for h, _, _ in seen} == {hid}
+
+
+def test_force_hook_sees_a_pulse_exactly():
+    s = Simulator(SimConfig(seed=5))
+    seen = []
+    s.watch_hit_forces(lambda rec, t0, forces: seen.append(forces))
+    s.hit(WRIST, mode="pulse", impulse=1.2, duration=0.01)
+    s.run(0.1)
+    assert len(seen) == 10  # one per 1 ms physics step
+    impulse = sum(np.linalg.norm(f.force) for (f,) in seen) * s.cfg.timestep
+    assert impulse == pytest.approx(1.2)
+
+
+def test_watching_self_contact_changes_no_bit_of_the_physics():
+    def run(watch):
+        s = Simulator(SimConfig(seed=2, motion="wave"))
+        s.watch_self_contact(watch)
+        return np.array([x.tau for x in s.run(0.5)]), s
+
+    plain, _ = run(False)
+    watched, s = run(True)
+    np.testing.assert_array_equal(plain, watched)
+    assert s.self_contact_in_cycle is False

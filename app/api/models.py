@@ -20,6 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, create_model, model_validator
 from app.settings import Policy
 from app.validate import MAX_HOLD_TIME, MAX_PLANNED_DURATION, Preset, hit_spec
 from detector import DetectorConfig
+from detector.config import INT_RANGES
 from sim import HitMode, HitSpec, Intensity
 from sim.hitspec import MAX_HIT_IMPULSE, MAX_HIT_SPEED, MIN_HIT_IMPULSE, MIN_HIT_SPEED
 
@@ -60,9 +61,10 @@ class _Response(BaseModel):
     model_config = ConfigDict(extra="allow")
 
 
-def _json_type(tp: Any) -> Any:
-    """The JSON form of a `DetectorConfig` field type: tuples become bounded lists (JSON has
-    arrays; OpenAPI tools read lists), integers get bounds, the rest stays as it is."""
+def _json_type(tp: Any, name: str = "") -> Any:
+    """The JSON form of `DetectorConfig` field `name`'s type: tuples become bounded lists
+    (JSON has arrays; OpenAPI tools read lists), integers get their setting's range
+    (`detector.config.INT_RANGES`), the rest stays as it is."""
     origin = typing.get_origin(tp)
     if origin is tuple:
         args = typing.get_args(tp)
@@ -70,9 +72,10 @@ def _json_type(tp: Any) -> Any:
             return Annotated[list[args[0]], Field(max_length=256)]  # type: ignore[valid-type]
         return Annotated[list[args[0]], Field(min_length=len(args), max_length=len(args))]  # type: ignore[valid-type]
     if origin in (Union, types.UnionType):
-        return Union[tuple(_json_type(a) for a in typing.get_args(tp))]  # noqa: UP007
+        return Union[tuple(_json_type(a, name) for a in typing.get_args(tp))]  # noqa: UP007
     if tp is int:
-        return Annotated[int, Field(ge=-MAX_INT, le=MAX_INT)]
+        lo, hi = INT_RANGES.get(name, (-MAX_INT, MAX_INT))
+        return Annotated[int, Field(ge=lo, le=hi)]
     return tp
 
 
@@ -108,7 +111,7 @@ _REACTION_DOCS = {
 #: Generated at import; to a type checker it is a request model like the others.
 _update_fields: dict[str, Any] = {
     f.name: (
-        _json_type(_DET_TYPES[f.name]) | None,
+        _json_type(_DET_TYPES[f.name], f.name) | None,
         Field(None, description=_DET_DOCS.get(f.name)),
     )
     for f in _DET_FIELDS
@@ -150,7 +153,7 @@ def config_changes(body: BaseModel) -> dict[str, Any]:
 
 #: The settings in force (`GET /api/config`): every detector setting and the reaction.
 _response_fields: dict[str, Any] = {
-    f.name: (_json_type(_DET_TYPES[f.name]), Field(description=_DET_DOCS.get(f.name)))
+    f.name: (_json_type(_DET_TYPES[f.name], f.name), Field(description=_DET_DOCS.get(f.name)))
     for f in _DET_FIELDS
 }
 _response_fields["policy"] = (Policy, Field(description=_REACTION_DOCS["policy"]))

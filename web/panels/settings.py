@@ -54,6 +54,11 @@ LABELS: dict[str, Label] = {
     "residual_gain": Label("residual observer gain K", "1/s", "bandwidth", 1),
     "residual_margin": Label("residual margin", "× threshold", "flag iff |r| > margin·thr", 0.1),
     "residual_median": Label("residual glitch median", "samples", "odd, 1 = off", 2),
+    "residual_adaptive": Label(
+        "adaptive residual limit", "× recent |r|", "0 = off; never above margin·thr", 0.5
+    ),
+    "residual_adaptive_window": Label("adaptive limit history", "s", "recent = this long", 0.1),
+    "residual_adaptive_floor": Label("adaptive limit floor", "N·m", "lowest limit", 0.05),
     "policy": Label("reaction policy", "", "monitor · hold the hit chain · stop everything"),
     "hold_time": Label("hold time", "s", "a chain holds this long after its last flag", 0.1),
 }
