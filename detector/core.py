@@ -8,7 +8,7 @@ import numpy as np
 
 from . import _kernel
 from .arrays import check_sample
-from .command import grace_cycles, grace_step
+from .command import grace_cycles, grace_step, jerk
 from .config import MAX_HAMPEL_WINDOW, DetectorConfig
 from .identify import identify
 from .output import Series, StepOutput, empty_arrays
@@ -19,7 +19,6 @@ from .residual import (
     check_threshold,
     fuse_modes,
     residual_flags,
-    residual_limit,
     servo_settings,
 )
 from .sliding import SlidingHampel
@@ -147,22 +146,29 @@ class Detector:
             self._obs.set_servo(*servo)
 
     def _limit(self, r: np.ndarray, q_des: np.ndarray) -> np.ndarray:
-        """This cycle's limit on |r| (`residual_limit`); pushes `r` into the recent peak.
-        Call before this cycle's sample is pushed (the grace reads the history)."""
+        """This cycle's limit on |r| (`residual_limit`, the same values); pushes `r` into
+        the recent peak. Call before this cycle's sample is pushed (the grace reads the
+        history)."""
         if self._thr is None:  # never: a residual mode's config requires the threshold
             raise RuntimeError("residual observer without a residual_threshold")
         cfg, static = self._cfg, np.asarray(self._cfg.residual_margin * self._thr)
         if self._peak is None:
             return static
-        grace = None
-        if cfg.grace > 0:
-            g = grace_cycles(cfg)
-            pd = np.concatenate([self._latest(g + 2)[3], q_des[:, None]], axis=1)
-            grace = np.asarray(grace_step(pd, cfg)[0].any())
-        c, floor = cfg.residual_adaptive, cfg.residual_adaptive_floor
-        limit = residual_limit(static, self._peak.peak(), grace, c, floor)
+        peak = self._peak.peak()
         self._peak.push(r)
-        return limit
+        if peak is None or (cfg.grace > 0 and self._in_grace(q_des)):
+            return static
+        return np.minimum(
+            static, np.maximum(cfg.residual_adaptive_floor, cfg.residual_adaptive * peak)
+        )
+
+    def _in_grace(self, q_des: np.ndarray) -> bool:
+        """Whether any joint is in grace this cycle (`grace_step`'s mask, any joint)."""
+        cfg, g = self._cfg, grace_cycles(self._cfg)
+        pd = np.concatenate([self._latest(g + 2)[3], q_des[:, None]], axis=1)
+        j = jerk(pd[:, :g], pd[:, 1 : g + 1], pd[:, 2 : g + 2], pd[:, 3 : g + 3], cfg.dt)
+        with np.errstate(invalid="ignore"):
+            return bool((j > cfg.grace_jerk).any())
 
     def reconfigure(self, cfg: DetectorConfig) -> None:
         """Apply new settings from the next cycle on, keeping the stored samples.
