@@ -146,11 +146,17 @@ def check_planned(joints: Sequence[JointSpec], joint_ids: Any, duration: Any) ->
         raise InvalidInput("joints", "must be a non-empty list of joint IDs")
     if len(joint_ids) > len(ids):
         raise InvalidInput("joints", f"lists {len(joint_ids)} IDs; the robot has {len(ids)} joints")
+    first: dict[int, int] = {}
     for i, jid in enumerate(joint_ids):
         if isinstance(jid, bool) or not isinstance(jid, int) or jid not in ids:
             raise InvalidInput(f"joints[{i}]", f"unknown joint ID {short(jid, 30)}")
+        if jid in first:
+            raise InvalidInput(
+                f"joints[{i}]", f"joint ID {jid} is listed twice (joints[{first[jid]}])"
+            )
+        first[jid] = i
     _number("duration", duration, 0.0, MAX_PLANNED_DURATION)
-    return list(dict.fromkeys(joint_ids))
+    return list(joint_ids)
 
 
 def check_config_changes(

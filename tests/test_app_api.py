@@ -205,6 +205,11 @@ def test_planned_contact_is_reported_and_not_held(api):
 def test_bad_planned_contact_names_the_joint(api):
     r = api.post("/api/planned", json={"joints": [13, 99], "duration": 1.0})
     assert r.status_code == 422 and "99" in r.text
+    assert r.json()["detail"][0]["loc"] == ["body", "joints", 1]  # as FastAPI spells it
+    r = api.post("/api/planned", json={"joints": [13, 11, 13], "duration": 1.0})
+    assert r.status_code == 422, r.text
+    (err,) = r.json()["detail"]
+    assert err["loc"] == ["body", "joints", 2] and "listed twice (joints[0])" in err["msg"]
     assert api.post("/api/planned", json={"joints": [13], "duration": -1}).status_code == 422
 
 

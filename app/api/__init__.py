@@ -7,6 +7,7 @@ application (body size, Host, Origin, content type) before anything is parsed.
 
 from __future__ import annotations
 
+import re
 from typing import Any
 
 from fastapi import FastAPI, Request
@@ -82,6 +83,20 @@ def _trim(text: str) -> str:
     return text if len(text) <= _MAX_MSG else text[: _MAX_MSG - 3] + "..."
 
 
+def _loc(field: str) -> list[str | int]:
+    """`targets.name`, `joints[2]` as FastAPI spells locations: `["targets", "name"]`,
+    `["joints", 2]`."""
+    out: list[str | int] = []
+    for part in field.split("."):
+        m = re.fullmatch(r"(.*?)((?:\[\d+\])+)", part)
+        if m is None:
+            out.append(part)
+            continue
+        out.append(m.group(1))
+        out += [int(i) for i in re.findall(r"\[(\d+)\]", m.group(2))]
+    return out
+
+
 def _detail(loc: list[Any], msg: str, kind: str = "value_error") -> list[dict[str, Any]]:
     return [{"loc": loc, "msg": _trim(msg), "type": kind}]
 
@@ -97,7 +112,7 @@ def _add_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(InvalidInput)
     async def invalid(_: Request, e: InvalidInput) -> JSONResponse:
         # The same shape as FastAPI's own validation errors, so clients parse one format.
-        return JSONResponse({"detail": _detail(["body", *e.field.split(".")], str(e))}, 422)
+        return JSONResponse({"detail": _detail(["body", *_loc(e.field)], str(e))}, 422)
 
     @app.exception_handler(NotAvailable)
     async def not_available(_: Request, e: NotAvailable) -> JSONResponse:
