@@ -792,6 +792,11 @@ class Session:
                     self._controls.hold(change.hold)
         k = self._index
         refresh_hits = t <= self._hits_live_until and k % _REFRESH_EVERY == 0
+        known = getattr(self._source, "hits_known", None)
+        if known is not None:  # a replay: the recorded hits, as they became known
+            hits = known(t)
+            if len(hits) != len(self._hits):
+                self._hits, refresh_hits = hits, True
         if refresh_hits and self._controls is not None:
             self._hits = hits = tuple(self._controls.hit_records())
             if any(h.get("status") in _HIT_ACTIVE for h in hits):

@@ -21,6 +21,7 @@ that point: with the recorded settings the recorded flags come back exactly.
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -146,6 +147,13 @@ class ReplaySource:
         self._ended = False
         ours = rec.robot == "THORMANG3"
         self._markers = tuple(m for h in rec.hits if (m := _marker(h, ours)) is not None)
+        # The recorded hits by the time they became known (contact, or launch for a miss).
+        known = sorted(
+            ((float(t), dict(h)) for h in rec.hits if (t := _known_at(h)) is not None),
+            key=lambda th: th[0],
+        )
+        self._hit_times = [t for t, _ in known]
+        self._hit_dicts = tuple(h for _, h in known)
         self._phase_row = phase_row(rec)
         self._change_rows, self._changes = _settings_changes(rec, self._t, self.detector_defaults)
         if not self.has_dynamics:
@@ -298,6 +306,12 @@ class ReplaySource:
         speed = "max" if math.isinf(self._speed) else self._speed
         return {"playing": self._playing, "speed": speed, "ended": self._ended}
 
+    def hits_known(self, t: float) -> tuple[dict[str, Any], ...]:
+        """The recording's hits (`GET /api/hits` objects) known at recording time `t` s:
+        contact (or, for a miss, launch) at or before it, oldest first; what the live
+        monitor knew then, so replayed events meet their hits."""
+        return self._hit_dicts[: bisect.bisect_right(self._hit_times, t)]
+
     def status(self) -> dict[str, Any]:
         """The `GET /api/replay` object (times in s of the recording's clock). After a
         seek, the cycle it goes to (delivered at the loop's next cycle)."""
@@ -377,6 +391,11 @@ def phase_row(rec: Recording) -> int:
         return -1
     row = (-held) % int(window)
     return row if row else -1
+
+
+def _known_at(hit: Mapping[str, Any]) -> Any:
+    t = hit.get("t_contact")
+    return hit.get("t_launch") if t is None else t
 
 
 def _marker(hit: Mapping[str, Any], simulated: bool) -> dict[str, Any] | None:

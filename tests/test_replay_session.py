@@ -288,3 +288,22 @@ def test_replay_commands_are_strict(replay, body, field):
     assert any(field in d["loc"] for d in r.json()["detail"]), r.json()
     after = c.get("/api/replay").json()
     assert (after["loop"], after["speed"]) == (before["loop"], before["speed"])
+
+
+def test_replayed_events_meet_the_recorded_hits_and_a_re_recording_keeps_them(rec, tmp_path):
+    src = ReplaySource(rec, playing=False)
+    first = rec.hits[0]["t_contact"]
+    assert src.hits_known(first - 0.01) == () and src.hits_known(first)[0] == rec.hits[0]
+    settings = AppSettings(fast=True, policy="monitor", record_dir=tmp_path)
+    with Session(settings, source=src) as s:
+        s.start_recording(sender="test")
+        s.replay_control("play", sender="test")
+        run_to_end(s)
+        # Known as the replay passes their contacts, as the live monitor knew them.
+        assert [h["hit_id"] for h in s.hits()] == [h["hit_id"] for h in rec.hits]
+        matched = {e["hit_id"] for e in s.events()} - {None}
+        assert matched == {h["hit_id"] for h in rec.hits}, s.events()
+        s.stop_recording(sender="test")
+    (path,) = tmp_path.glob("*.mcap")
+    again = read_any(path)
+    assert [h["hit_id"] for h in again.hits] == [h["hit_id"] for h in rec.hits]
