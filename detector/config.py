@@ -35,6 +35,9 @@ MAX_RESIDUAL_MEDIAN = 9
 #: Upper bounds of the adaptive residual limit: its factor, its history (s; a step takes
 #: the largest of window/dt values per joint) and its floor (N·m).
 MAX_ADAPTIVE, MAX_ADAPTIVE_WINDOW, MAX_ADAPTIVE_FLOOR = 100.0, 2.0, 1e4
+#: Lower bound on its history, s: over a few samples P is the noise itself, and c·P flags
+#: noise (at rest: about one event a second at 0.05 s, quiet from 0.25 s on).
+MIN_ADAPTIVE_WINDOW = 0.25
 #: The range of every integer setting: what validation and the API's schema both bound.
 INT_RANGES: dict[str, tuple[int, int]] = {
     "window": (3, MAX_WINDOW),
@@ -145,7 +148,7 @@ class DetectorConfig:
     #: over the last `residual_adaptive_window` s, never raised: a joint whose residual
     #: has been quiet flags a smaller rise than the worst calibrated motion allows.
     residual_adaptive: float = 0.0
-    #: s of residual history behind P (at least one cycle, at most 2 s).
+    #: s of residual history behind P (0.25 to 2 s).
     residual_adaptive_window: float = 0.5
     #: N·m: the adaptive limit never goes below this.
     residual_adaptive_floor: float = 0.1
@@ -261,20 +264,20 @@ class DetectorConfig:
         c = _nonneg_float("residual_adaptive", self.residual_adaptive)
         if c != 0 and not 1 <= c <= MAX_ADAPTIVE:
             raise ValueError(
-                f"residual_adaptive must be 0 (off) or from 1 to {MAX_ADAPTIVE:g}, got {c:g}"
+                f"residual_adaptive must be 0 (off) or from 1 to {MAX_ADAPTIVE:g}, got {c!r}"
             )
         set_(self, "residual_adaptive", c)
         w = _positive_float("residual_adaptive_window", self.residual_adaptive_window)
-        if not self.dt <= w <= MAX_ADAPTIVE_WINDOW:
+        if not MIN_ADAPTIVE_WINDOW <= w <= MAX_ADAPTIVE_WINDOW:
             raise ValueError(
-                f"residual_adaptive_window must be from dt ({self.dt:g}) to "
-                f"{MAX_ADAPTIVE_WINDOW:g} s, got {w:g}"
+                f"residual_adaptive_window must be from {MIN_ADAPTIVE_WINDOW:g} to "
+                f"{MAX_ADAPTIVE_WINDOW:g} s, got {w!r}"
             )
         set_(self, "residual_adaptive_window", w)
         f = _positive_float("residual_adaptive_floor", self.residual_adaptive_floor)
         if f > MAX_ADAPTIVE_FLOOR:
             raise ValueError(
-                f"residual_adaptive_floor must be at most {MAX_ADAPTIVE_FLOOR:g} N·m, got {f:g}"
+                f"residual_adaptive_floor must be at most {MAX_ADAPTIVE_FLOOR:g} N·m, got {f!r}"
             )
         set_(self, "residual_adaptive_floor", f)
 

@@ -103,12 +103,12 @@ def test_kernel_equals_numpy_on_random_series(sig, cfg):
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
-    sig=signals(max_t=50, max_n=3, nonfinite=True),
+    sig=signals(max_t=80, max_n=3, nonfinite=True),
     cfg=every_option(),
     mode=st.sampled_from(["residual", "either", "both"]),
     seed=st.integers(0, 2**16),
     adaptive=st.sampled_from([0.0, 1.0, 3.0]),
-    history=st.integers(1, 12),
+    history=st.integers(32, 40),
 )
 def test_kernel_equals_numpy_in_the_residual_modes(sig, cfg, mode, seed, adaptive, history):
     t, n = sig[0].shape

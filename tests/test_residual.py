@@ -298,7 +298,7 @@ ADAPT = DetectorConfig(
     residual_threshold=(5.0, 5.0, 5.0),
     residual_median=3,
     residual_adaptive=3.0,
-    residual_adaptive_window=0.2,  # 25 cycles
+    residual_adaptive_window=0.25,  # 31 cycles
     residual_adaptive_floor=0.1,
 )
 
@@ -382,7 +382,7 @@ def test_adaptive_history_restarts_when_its_length_changes():
         det = Detector(ADAPT.replace(residual_adaptive_window=1.0), n_joints=3)  # 125 cycles
         flags = []
         for k in range(300):
-            if k == 190:  # 25 cycles of history from here on: the limit applies from 215
+            if k == 190:  # 31 cycles of history from here on: the limit applies from 221
                 det.reconfigure(ADAPT)
             out = det.step(*(s[k] for s in sig), momentum=p[k], beta=beta[k])
             flags.append(out.residual_flag[0])
@@ -398,8 +398,9 @@ def test_adaptive_history_restarts_when_its_length_changes():
     [
         ({"residual_adaptive": 0.5}, "residual_adaptive must be 0 \\(off\\) or from 1 to 100"),
         ({"residual_adaptive": -1}, "residual_adaptive must be >= 0"),
-        ({"residual_adaptive_window": 0.001}, "residual_adaptive_window must be from dt"),
-        ({"residual_adaptive_window": 5.0}, "residual_adaptive_window must be from dt"),
+        ({"residual_adaptive_window": 0.2}, "residual_adaptive_window must be from 0.25 to 2"),
+        ({"residual_adaptive_window": 5.0}, "residual_adaptive_window must be from 0.25 to 2"),
+        ({"residual_adaptive": 100.0001}, "got 100.0001"),  # the value as given, not rounded
         ({"residual_adaptive_floor": 0.0}, "residual_adaptive_floor must be > 0"),
         ({"residual_adaptive_floor": 1e9}, "residual_adaptive_floor must be at most"),
     ],

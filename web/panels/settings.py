@@ -187,7 +187,8 @@ class SettingsPanel:
             )
         elif kind in ("int", "float"):
             step = lab.step or (1 if kind == "int" else 0.1)
-            num = gui.add_number(text, 0, step=step, hint=hint)
+            # viser keeps the initial value's type: an int 0 would round every later value.
+            num = gui.add_number(text, 0 if kind == "int" else 0.0, step=step, hint=hint)
             num.on_update(lambda ev: self._changed(ev, key))
             conv = (lambda v: int(v) if float(v).is_integer() else v) if kind == "int" else float
             self.settings[key] = _Setting(
