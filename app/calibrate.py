@@ -45,9 +45,18 @@ class CalibrationConfig:
     """What `calibrate` runs. Times in s; `gain` 1/s; thresholds N·m."""
 
     seeds: tuple[int, ...] = (1, 2, 3)
-    motions: tuple[str, ...] = ("idle", "head_sweep", "wave", "squat", "twist", "teleop")
+    motions: tuple[str, ...] = (
+        "idle",
+        "head_sweep",
+        "wave",
+        "squat",
+        "twist",
+        "teleop",
+        "switch",
+    )
     seconds: float = 20.0  # per motion and seed, after the warm-up
-    #: Teleop runs longer: each joint is commanded only now and then (1-4 of 17 per target).
+    #: Teleop and "switch" (a new scripted motion every 6 s) run longer: each joint is
+    #: commanded only now and then (1-4 of 17 per target; a switch every 6 s).
     teleop_seconds: float = 90.0
     mounted: bool = True
     gain: float = 50.0
@@ -61,10 +70,18 @@ class CalibrationConfig:
     def __post_init__(self) -> None:
         from sim.config import MOTIONS
 
-        known = (*MOTIONS, "teleop")
+        known = (*MOTIONS, "teleop", "switch")
         for m in self.motions:
             if m not in known:
                 raise ValueError(f"motions: unknown motion {m!r}; known: {', '.join(known)}")
+        if not self.mounted and "switch" in self.motions:
+            if self.motions == CalibrationConfig.motions:  # the default: what can run
+                object.__setattr__(self, "motions", tuple(m for m in self.motions if m != "switch"))
+            else:
+                raise ValueError(
+                    "motions: 'switch' topples a free-standing robot (motion changes at the "
+                    "command smoother's limits); it runs mounted only"
+                )
         if not self.motions:
             raise ValueError("motions: at least one motion is needed")
         if not self.seeds or any(not isinstance(s, int) or s < 0 for s in self.seeds):
@@ -157,8 +174,9 @@ def simulate_run(
     time."""
     from sim import MOTIONS, SimConfig, Simulator, robot
     from sim.dynamics import DynamicsModel, MomentumTerms, sole_wrenches
+    from sim.motions import switch_plan
 
-    if motion == "teleop":
+    if motion in ("teleop", "switch"):
         sim_motion: MotionName = "idle"
     elif _is_sim_motion(motion):
         sim_motion = motion
@@ -180,8 +198,11 @@ def simulate_run(
     upper = np.array([j.upper for j in robot.JOINTS]) - END_STOP
     rng = np.random.default_rng(seed + 7919)
     next_teleop = WARMUP if motion == "teleop" else math.inf
+    switches = switch_plan(seed, WARMUP, n_cycles * cfg.control_dt) if motion == "switch" else []
     d = s.data
     for k in range(n_cycles):
+        while switches and s.t >= switches[0][0] - 1e-9:
+            s.set_motion(switches.pop(0)[1])
         if s.t >= next_teleop - 1e-9:
             s.set_targets(_teleop_targets(rng))
             next_teleop += TELEOP_PERIOD
@@ -263,7 +284,7 @@ def calibrate(cfg: CalibrationConfig | None = None, log=None) -> CalibrationResu
     for seed in cfg.seeds:
         for motion in cfg.motions:
             t0 = time.perf_counter()
-            seconds = cfg.teleop_seconds if motion == "teleop" else cfg.seconds
+            seconds = cfg.teleop_seconds if motion in ("teleop", "switch") else cfg.seconds
             runs.append(simulate_run(motion, seed, seconds, cfg.mounted))
             uses.append(_usable(runs[-1], dt))
             names.append(f"{motion}/{seed}")
@@ -309,7 +330,7 @@ def write_toml(result: CalibrationResult, path: Path, extra: Sequence[str] = ())
     lines = [
         "# Written by `jointguard calibrate`: momentum-residual thresholds fitted on",
         f"# contact-free runs ({', '.join(c.motions)}; seeds {', '.join(map(str, c.seeds))};",
-        f"# {c.seconds:g} s each, teleop {c.teleop_seconds:g} s; "
+        f"# {c.seconds:g} s each, teleop and switch {c.teleop_seconds:g} s; "
         f"{'mounted' if c.mounted else 'free-standing'} robot):",
         f"# threshold = max(safety {c.safety:g} x max |r|, {c.floor:g} N·m), per joint; "
         f"servo gate {'on' if result.servo is not None else 'off'}.",
@@ -361,10 +382,13 @@ def add_calibrate_arguments(p) -> None:
         "--motions",
         default=",".join(d.motions),
         metavar="NAME,...",
-        help="contact-free motions to run, 'teleop' included (default: all)",
+        help="contact-free motions to run, 'teleop' and 'switch' (a new scripted motion every "
+        "6 s) included (default: all)",
     )
     p.add_argument("--seconds", type=float, default=d.seconds, help="per motion and seed")
-    p.add_argument("--teleop-seconds", type=float, default=d.teleop_seconds, help="per teleop run")
+    p.add_argument(
+        "--teleop-seconds", type=float, default=d.teleop_seconds, help="per teleop and switch run"
+    )
     p.add_argument("--free-standing", action="store_true", help="the robot stands (unmounted)")
     p.add_argument("--gain", type=float, default=d.gain, help="observer gain K, 1/s")
     p.add_argument(

@@ -23,6 +23,7 @@ from .quality_runs import (
     RunMotion,
     _PathCheck,
     _teleop_targets,
+    start_motion,
     step_with_hits,
 )
 
@@ -42,8 +43,9 @@ def closed_loop_run(
     from app.reaction import Reaction
     from detector import Detector, EventConfig, EventTracker
     from sim import SimConfig, Simulator
+    from sim.motions import switch_plan
 
-    s = Simulator(SimConfig(seed=seed, motion="idle" if motion == "teleop" else motion))
+    s = Simulator(SimConfig(seed=seed, motion=start_motion(motion)))
     ids = [j.id for j in s.joints]
     det = Detector(cfg, n_joints=len(ids), joint_ids=ids)
     terms = None
@@ -58,10 +60,13 @@ def closed_loop_run(
     next_teleop = 1.0 if motion == "teleop" else math.inf
     schedule = sorted(hits)
     n_cycles = round(seconds / s.cfg.control_dt)
+    switches = switch_plan(seed, 1.0, seconds) if motion == "switch" else []
     travel = 0.0
     held_cycles = 0
     prev_des = None
     for _ in range(n_cycles):
+        while switches and s.t >= switches[0][0] - 1e-9:
+            s.set_motion(switches.pop(0)[1])
         if s.t >= next_teleop - 1e-9:
             s.set_targets(_teleop_targets(rng, path_free))
             next_teleop += TELEOP_PERIOD

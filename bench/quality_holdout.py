@@ -17,7 +17,7 @@ from concurrent.futures import ProcessPoolExecutor
 from detector import DetectorConfig
 
 from .quality_campaign import calibrate_residual, fit_command_scale
-from .quality_runs import MOTIONS, RunSpec, simulate_cached
+from .quality_runs import MOTIONS, STANDING_MOTIONS, RunSpec, simulate_cached
 from .quality_score import score_file
 from .quality_settings import BY_NAME, Fitted
 from .quality_suite import calibration_suite
@@ -29,7 +29,7 @@ def holdout_specs(base: int) -> list[RunSpec]:
     ]
     runs += [
         RunSpec(m, s, False, 60.0, (), "holdout")
-        for m in MOTIONS
+        for m in STANDING_MOTIONS
         for s in range(base + 10, base + 15)
     ]
     return runs

@@ -16,7 +16,7 @@ import math
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 
@@ -27,8 +27,20 @@ from sim.config import MotionName
 CACHE_VERSION = 4
 CACHE_DIR = Path(__file__).resolve().parent.parent / ".cache" / "quality"
 #: A run's motion: one of the simulator's, or "teleop" (random operator targets on "idle").
-RunMotion = Literal[MotionName, "teleop"]
-MOTIONS: tuple[RunMotion, ...] = ("idle", "head_sweep", "wave", "squat", "twist", "teleop")
+RunMotion = Literal[MotionName, "teleop", "switch"]
+#: "switch": a different scripted motion every `sim.motions.SWITCH_PERIOD` s.
+MOTIONS: tuple[RunMotion, ...] = (
+    "idle",
+    "head_sweep",
+    "wave",
+    "squat",
+    "twist",
+    "teleop",
+    "switch",
+)
+#: The free-standing robot's: switching motions at the smoother's limits topples it (as
+#: random leg targets would), so "switch" runs mounted only.
+STANDING_MOTIONS: tuple[RunMotion, ...] = tuple(m for m in MOTIONS if m != "switch")
 INTENSITIES: tuple[Intensity, ...] = ("light", "medium", "hard")
 #: A scheduled hit: (launch time s, link, intensity).
 HitPlan = tuple[float, str, Intensity]
@@ -73,6 +85,11 @@ class RunSpec:
         mount = "mounted" if self.mounted else "standing"
         kind = f"hits{len(self.hits)}" if self.hits else "free"
         return f"{self.role}-{self.motion}-{mount}-{kind}-s{self.seed}-{digest}"
+
+
+def start_motion(motion: RunMotion) -> MotionName:
+    """The simulator's motion a run starts in: teleop and switch start from idle."""
+    return "idle" if motion in ("teleop", "switch") else cast(MotionName, motion)
 
 
 def hit_schedule(
@@ -135,11 +152,11 @@ class _PathCheck:
 def simulate(spec: RunSpec) -> dict[str, np.ndarray]:
     """Run `spec` on the simulator; the arrays stored for it (see module doc)."""
     from sim import SimConfig, Simulator
+    from sim.motions import switch_plan
 
     from .quality_truth import HitLoads
 
-    motion = "idle" if spec.motion == "teleop" else spec.motion
-    cfg = SimConfig(seed=spec.seed, mounted=spec.mounted, motion=motion)
+    cfg = SimConfig(seed=spec.seed, mounted=spec.mounted, motion=start_motion(spec.motion))
     s = Simulator(cfg)
     loads = HitLoads(s)
     s.watch_hit_forces(loads)
@@ -163,7 +180,12 @@ def simulate(spec: RunSpec) -> dict[str, np.ndarray]:
     rng = np.random.default_rng(spec.seed + 7919)
     next_teleop = WARMUP if spec.motion == "teleop" else math.inf
     path_free = _PathCheck(s) if spec.motion == "teleop" else None
+    switches = (
+        switch_plan(spec.seed, WARMUP, n_cycles * cfg.control_dt) if spec.motion == "switch" else []
+    )
     for k in range(n_cycles):
+        while switches and s.t >= switches[0][0] - 1e-9:
+            s.set_motion(switches.pop(0)[1])
         if s.t >= next_teleop - 1e-9:
             s.set_targets(_teleop_targets(rng, path_free))
             next_teleop += TELEOP_PERIOD

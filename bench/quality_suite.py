@@ -7,7 +7,7 @@ setting was tuned on.
 
 from __future__ import annotations
 
-from .quality_runs import HIT_LINKS, INTENSITIES, MOTIONS, RunSpec, hit_schedule
+from .quality_runs import HIT_LINKS, INTENSITIES, MOTIONS, STANDING_MOTIONS, RunSpec, hit_schedule
 
 HIT_SPACING = 1.5  # s between hits: 1 s of propagation window, then 0.5 s clear
 
@@ -39,9 +39,9 @@ def full_suite(minutes: float = 10.0, seeds: int = 3) -> list[RunSpec]:
     chunks = max(1, round(minutes / 2.0))
     free_seeds = list(range(110, 110 + chunks))
     runs = _hit_runs(MOTIONS, report, True, "report")
-    runs += _hit_runs(MOTIONS, report[:2], False, "report")
+    runs += _hit_runs(STANDING_MOTIONS, report[:2], False, "report")
     runs += _free_runs(MOTIONS, free_seeds, True, minutes / chunks, "report")
-    runs += _free_runs(MOTIONS, list(range(130, 130 + chunks)), False, 1.0, "report")
+    runs += _free_runs(STANDING_MOTIONS, list(range(130, 130 + chunks)), False, 1.0, "report")
     runs += calibration_suite()
     return runs
 
@@ -49,7 +49,7 @@ def full_suite(minutes: float = 10.0, seeds: int = 3) -> list[RunSpec]:
 def calibration_suite() -> list[RunSpec]:
     """Runs kept apart for fitting (seeds < 100)."""
     runs = _free_runs(MOTIONS, [10, 12, 13], True, 1.5, "calibrate")
-    runs += _free_runs(MOTIONS, [11, 14, 15, 16], False, 1.0, "calibrate")
+    runs += _free_runs(STANDING_MOTIONS, [11, 14, 15, 16], False, 1.0, "calibrate")
     # Teleop's rare residual peaks (a brake starting in an awkward pose) need more of it
     # than the other motions: 10 more minutes mounted, 2 standing.
     runs += _free_runs(("teleop",), [30, 31, 32, 33, 34], True, 2.0, "calibrate")

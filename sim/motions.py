@@ -222,3 +222,25 @@ class Smoother:
         np.add(v, _clip(np.subtract(c, v, c), self._neg_adt, self._adt, c), v)
         _clip(np.add(q, np.multiply(v, dt, e), e), LOWER, UPPER, q)
         return q
+
+
+#: s between the motion changes of the "switch" scenario (`switch_plan`).
+SWITCH_PERIOD = 6.0
+
+
+def switch_plan(seed: int, start: float, end: float) -> list[tuple[float, str]]:
+    """The "switch" scenario: `(session time s, motion)` changes every `SWITCH_PERIOD` s
+    from `start` until `end`, each to a different scripted motion (seeded order). A switch
+    moves every joint the new motion uses at the command smoother's limits, legs
+    included (teleop never moves the legs): calibration and the campaign need it."""
+    from .config import MOTIONS
+
+    rng = np.random.default_rng(seed + 104729)
+    out: list[tuple[float, str]] = []
+    current = "idle"
+    t = start
+    while t < end:
+        current = str(rng.choice([m for m in MOTIONS if m != current]))
+        out.append((t, current))
+        t += SWITCH_PERIOD
+    return out

@@ -143,6 +143,6 @@ def test_held_out_seeds_are_none_of_the_campaigns():
 
     campaign = {(s.seed, s.mounted) for s in full_suite(minutes=30.0)}
     held = holdout_specs(200) + holdout_specs(300)
-    assert len(held) == 2 * 6 * 10 and not {(s.seed, s.mounted) for s in held} & campaign
+    assert len(held) == 2 * (7 * 5 + 6 * 5) and not {(s.seed, s.mounted) for s in held} & campaign
     with pytest.raises(SystemExit):
         main(["--base", "150"])  # a reported seed range is not held out

@@ -134,3 +134,16 @@ def test_the_shipped_files_are_settings_files_serve_takes(tmp_path):
     for mount, cfg in cfgs.items():
         settings = load_settings(tmp_path / f"detector-{mount}.toml", env={})
         assert DetectorConfig(**settings.detector) == cfg
+
+
+def test_a_motion_switch_under_hold_raises_nothing_and_cannot_feed_itself():
+    """Squat, then idle (the legs return at the command smoother's limits) under `hold`:
+    with leg thresholds calibrated without motion switches the knee's residual flagged,
+    and each resume after the 1 s hold flagged again (15 events in 15 s)."""
+    with Session(AppSettings(fast=True, seed=7, policy="hold")) as s:
+        _wait(s, 5.0)
+        s.set_motion("squat", sender="test")
+        _wait(s, 35.0)
+        s.set_motion("idle", sender="test")
+        _wait(s, 50.0)
+        assert s.events() == []
