@@ -21,6 +21,7 @@ from typing import Any, Literal, cast
 import numpy as np
 
 from sim import Intensity, robot
+from sim.config import MOTIONS as SIM_MOTIONS
 from sim.config import MotionName
 
 #: Bump when the simulation or what is stored changes: old cache entries are ignored.
@@ -29,15 +30,7 @@ CACHE_DIR = Path(__file__).resolve().parent.parent / ".cache" / "quality"
 #: A run's motion: one of the simulator's, or "teleop" (random operator targets on "idle").
 RunMotion = Literal[MotionName, "teleop", "switch"]
 #: "switch": a different scripted motion every `sim.motions.SWITCH_PERIOD` s.
-MOTIONS: tuple[RunMotion, ...] = (
-    "idle",
-    "head_sweep",
-    "wave",
-    "squat",
-    "twist",
-    "teleop",
-    "switch",
-)
+MOTIONS = cast(tuple[RunMotion, ...], (*SIM_MOTIONS, "teleop", "switch"))
 #: The free-standing robot's: switching motions at the smoother's limits topples it (as
 #: random leg targets would), so "switch" runs mounted only.
 STANDING_MOTIONS: tuple[RunMotion, ...] = tuple(m for m in MOTIONS if m != "switch")

@@ -1,6 +1,8 @@
 import sys
 from pathlib import Path
 
+import pytest
+
 # Test helpers (reference implementations, fixtures) import as plain modules.
 sys.path.insert(0, str(Path(__file__).parent))
 
@@ -15,3 +17,13 @@ def pytest_sessionstart(session):
 
     _kernel.warm()
     sim_kernel.warm(sim_kernel.DEFAULT)
+
+
+@pytest.fixture
+def viser_server():
+    """A real viser server on a free loopback port, stopped after the test."""
+    import viser
+
+    s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    yield s
+    s.stop()

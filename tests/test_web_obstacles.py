@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import viser
 
 from sim.obstacles import REGION_NAMES, REGIONS
 from web.colors import PALETTE
@@ -116,25 +115,18 @@ def test_an_event_matched_to_a_contact_is_unplanned_and_names_it():
     assert "contact #2" in bare and "no hit matched" not in bare
 
 
-@pytest.fixture
-def server():
-    s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    yield s
-    s.stop()
-
-
-def test_the_scene_follows_the_obstacle_list_and_marks_contacts_over_the_limit(server):
-    scene = ObstacleScene(server)
+def test_the_scene_follows_the_obstacle_list_and_marks_contacts_over_the_limit(viser_server):
+    scene = ObstacleScene(viser_server)
     free = {**OB, "id": 2, "shape": "box", "size": [0.1, 0.2, 0.3], "mount": "free"}
     scene.sync([OB, free])
     assert sorted(scene.ids) == [1, 2]
     moved = {**free, "position": [0.3, 0.2, 0.9], "quat": [0.0, 0.0, 0.0, 1.0]}
     scene.sync([OB, moved])
-    frame = server.scene._handle_from_node_name["/obstacles/2"]
+    frame = viser_server.scene._handle_from_node_name["/obstacles/2"]
     assert np.allclose(frame.position, (0.3, 0.2, 0.9)) and np.allclose(frame.wxyz, (0, 0, 0, 1))
     scene.sync([moved])
     assert scene.ids == [2]
-    assert "/obstacles/1" not in server.scene._handle_from_node_name
+    assert "/obstacles/1" not in viser_server.scene._handle_from_node_name
 
     contacts = [_contact(5, 90.0, "within"), _contact(6, 212.0, "exceeded", t_end=None)]
     scene.sync([OB])

@@ -212,23 +212,14 @@ def test_a_link_turns_orange_only_once_its_conditions_stay_violated():
     ]
 
 
-@pytest.fixture
-def server():
-    import viser
-
-    s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    yield s
-    s.stop()
-
-
-def test_decimal_settings_keep_their_decimals_in_the_panel(server):
+def test_decimal_settings_keep_their_decimals_in_the_panel(viser_server):
     """viser keeps a number input's initial type: an int 0 rounded 0.5 s to 0 s (and sent
     a typed 0.5 factor as 0, switching the adaptive limit off)."""
     from detector import DetectorConfig
     from web.panels.settings import SettingsPanel
 
     cfg = DetectorConfig(residual_adaptive=3.0, grace=0.15).to_dict()
-    panel = SettingsPanel(server.gui, None, None, cfg, disabled=True)  # type: ignore[arg-type]
+    panel = SettingsPanel(viser_server.gui, None, None, cfg, disabled=True)  # type: ignore[arg-type]
     panel.sync(cfg, force=True)
     shown = {k: panel.settings[k].read() for k in ("residual_adaptive_window", "grace", "window")}
     assert shown == {"residual_adaptive_window": 0.5, "grace": 0.15, "window": 20}
