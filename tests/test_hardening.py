@@ -222,6 +222,10 @@ def test_openapi_documents_errors_security_and_models(api):
         assert schema.get("schema"), path
     cfg = doc["components"]["schemas"]["ConfigUpdate"]["properties"]
     assert "rad" in json.dumps(cfg["floor"]) and "window" in cfg
+    # Every detector setting says what it is, the residual's (`#:` comments) included.
+    undocumented = [k for k, v in cfg.items() if not v.get("description")]
+    assert undocumented == [], undocumented
+    assert "adaptive residual limit" in cfg["residual_adaptive"]["description"]
 
 
 def _stalled_stream_client(url: str) -> socket.socket:
