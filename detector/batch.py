@@ -80,7 +80,9 @@ def detect(
     out = empty_arrays(shape)
     out["fault"] = ~np.isfinite(x).all(axis=0)
     ready = np.arange(n_cycles) >= m
-    resid = _residual(sig, cfg, momentum, beta) if cfg.uses_residual else None
+    grace = grace_series(x[3], cfg) if cfg.grace > 0 else None  # conditions and residual
+    own = None if grace is None else grace[0]
+    resid = _residual(sig, cfg, momentum, beta, own) if cfg.uses_residual else None
     if resid is not None:
         out["residual"], out["residual_flag"], rfault = resid
         out["fault"] |= rfault
@@ -94,7 +96,6 @@ def detect(
         source = cycles - m
     else:
         source = (cycles // m) * m - m  # the window computed at the block's start
-    grace = grace_series(x[3], cfg) if cfg.grace > 0 else None
     recompute = np.unique(source)
     per_chunk = max(1, _CHUNK_ROWS // n)
     for start in range(0, len(recompute), per_chunk):
@@ -136,11 +137,15 @@ def detect(
 
 
 def _residual(
-    sig: list[np.ndarray], cfg: DetectorConfig, momentum: object, beta: object
+    sig: list[np.ndarray],
+    cfg: DetectorConfig,
+    momentum: object,
+    beta: object,
+    own: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The momentum residual over a whole run: `(r, flag, fault)`, `(T, n)` each, from
     `sig` = [q, qd, tau, q_des] and the model terms (checked first: bad terms are refused
-    before any other work)."""
+    before any other work); `own`: `grace_series`'s mask if the caller has it."""
     shape = sig[0].shape
     thr = check_threshold(cfg.residual_threshold, shape[1])
     if thr is None:  # never: a residual mode's config requires the threshold
@@ -156,9 +161,9 @@ def _residual(
     static = cfg.residual_margin * thr
     cycles = cfg.adaptive_cycles
     if cycles:
-        grace = None
-        if cfg.grace > 0:
-            grace = np.asarray(grace_series(q_des, cfg)[0].any(axis=1))
+        if own is None and cfg.grace > 0:
+            own = grace_series(q_des, cfg)[0]
+        grace = None if own is None else np.asarray(own.any(axis=1))
         c, floor = cfg.residual_adaptive, cfg.residual_adaptive_floor
         limit = residual_limit(static, recent_peak(r, cycles), grace, c, floor)
     else:

@@ -28,7 +28,7 @@ import numpy as np
 
 from .config import DetectorConfig
 
-__all__ = ["grace_cycles", "grace_series", "grace_step", "jerk"]
+__all__ = ["grace_boost", "grace_cycles", "grace_own", "grace_series", "grace_step", "jerk"]
 
 
 def grace_cycles(cfg: DetectorConfig) -> int:
@@ -43,14 +43,14 @@ def jerk(p3: np.ndarray, p2: np.ndarray, p1: np.ndarray, p0: np.ndarray, dt: flo
         return np.abs((p0 - p3) - 3.0 * (p1 - p2)) / (dt * dt)
 
 
-def _boost(own: np.ndarray, cfg: DetectorConfig) -> np.ndarray:
+def grace_boost(own: np.ndarray, cfg: DetectorConfig) -> np.ndarray:
     """Threshold factor `(..., n)` from the own-joint grace mask `(..., n)`."""
     body = own.any(axis=-1, keepdims=True)
     return np.broadcast_to(np.where(body, cfg.grace_scale, 1.0), own.shape)
 
 
-def grace_step(pd: np.ndarray, cfg: DetectorConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Grace at the newest cycle: `(own, boost)`, `(n,)` bool and `(n,)` threshold factor.
+def grace_own(pd: np.ndarray, cfg: DetectorConfig) -> np.ndarray:
+    """`(n,)` bool: the joints in their own grace at the newest cycle.
 
     `pd` `(n, G + 3)`: the commanded positions of the last `G + 3` cycles, oldest first,
     newest (this cycle) last; NaN for cycles not held (before start-up).
@@ -58,8 +58,14 @@ def grace_step(pd: np.ndarray, cfg: DetectorConfig) -> tuple[np.ndarray, np.ndar
     g = grace_cycles(cfg)
     j = jerk(pd[:, :g], pd[:, 1 : g + 1], pd[:, 2 : g + 2], pd[:, 3 : g + 3], cfg.dt)
     with np.errstate(invalid="ignore"):
-        own = np.any(j > cfg.grace_jerk, axis=1)
-    return own, _boost(own, cfg)
+        return np.asarray(np.any(j > cfg.grace_jerk, axis=1))
+
+
+def grace_step(pd: np.ndarray, cfg: DetectorConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Grace at the newest cycle: `(own, boost)`, `(n,)` bool and `(n,)` threshold factor
+    (`pd` as `grace_own`)."""
+    own = grace_own(pd, cfg)
+    return own, grace_boost(own, cfg)
 
 
 def grace_series(pd: np.ndarray, cfg: DetectorConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -76,4 +82,4 @@ def grace_series(pd: np.ndarray, cfg: DetectorConfig) -> tuple[np.ndarray, np.nd
         hi = count[1:]
         lo = np.concatenate([np.zeros((min(g, len(hi)), n), dtype=np.int64), hi[:-g]])
         own[3:] = (hi - lo[: len(hi)]) > 0
-    return own, _boost(own, cfg)
+    return own, grace_boost(own, cfg)

@@ -101,6 +101,32 @@ class DetectorConfig:
         grace_scale: factor (>= 1) on every joint's effective thresholds during `grace` s
             after a commanded change on any joint: the reaction torques of a commanded
             acceleration travel through the body to joints whose own command is steady.
+        mode: "conditions" (the paper), "residual" (momentum observer only), "either" (OR
+            of the two flags), "both" (AND).
+        residual_gain: K, 1/s: bandwidth of the momentum observer (time constant 1/K).
+        residual_margin: factor on every joint's threshold (the sweepable knob): flag iff
+            |r| > margin·threshold.
+        residual_threshold: per-joint threshold on |r|, N·m, in detector column order; None
+            = not calibrated (a residual mode then refuses to start; `jointguard calibrate`
+            writes one).
+        residual_median: odd number of torque samples in the glitch median (1 = none);
+            delays the residual by (w - 1) / 2 cycles.
+        residual_gate: servo-consistency glitch gate, per joint N·m (None = off): a torque
+            reading farther than this from the servo law `kp·(q_des − q) − kv·q̇` is
+            replaced by the law's value (at most 2 cycles in a row), without delay. Needs
+            the two fitted servo terms below.
+        residual_servo_kp: servo law per joint (fitted by `jointguard calibrate`), N·m/rad.
+        residual_servo_kv: servo law per joint (fitted by `jointguard calibrate`),
+            N·m·s/rad.
+        residual_servo_limit: the servos' torque limits, N·m (the law is clipped to them);
+            None = unlimited.
+        residual_adaptive: factor c of the adaptive residual limit (0 = off): outside a
+            grace, a joint's limit margin·threshold is lowered to
+            max(residual_adaptive_floor, c·P), P its largest |r| over the last
+            `residual_adaptive_window` s, never raised: a joint whose residual has been
+            quiet flags a smaller rise than the worst calibrated motion allows.
+        residual_adaptive_window: s of residual history behind P (0.25 to 2 s).
+        residual_adaptive_floor: N·m: the adaptive limit never goes below this.
     """
 
     dt: float = 0.008
@@ -121,36 +147,17 @@ class DetectorConfig:
 
     # --- model-based residual (docs/detector.md "The momentum residual"); the defaults
     # --- leave the paper's conditions alone ("conditions" ignores every field below).
-    #: "conditions" (the paper), "residual" (momentum observer only), "either" (OR of the
-    #: two flags), "both" (AND).
     mode: Mode = "conditions"
-    #: K, 1/s: bandwidth of the momentum observer (time constant 1/K).
     residual_gain: float = 50.0
-    #: Factor on every joint's threshold (the sweepable knob): flag iff |r| > margin·threshold.
     residual_margin: float = 1.0
-    #: Per-joint threshold on |r|, N·m, in detector column order; None = not calibrated
-    #: (a residual mode then refuses to start; `jointguard calibrate` writes one).
     residual_threshold: tuple[float, ...] | None = None
-    #: Odd number of torque samples in the glitch median (1 = none); delays the residual
-    #: by (w - 1) / 2 cycles.
     residual_median: int = 5
-    #: Servo-consistency glitch gate, per joint N·m (None = off): a torque reading farther
-    #: than this from the servo law `kp·(q_des − q) − kv·q̇` is replaced by the law's value
-    #: (at most 2 cycles in a row), without delay. Needs the two fitted servo terms below.
     residual_gate: tuple[float, ...] | None = None
-    #: Servo law per joint (fitted by `jointguard calibrate`): N·m/rad and N·m·s/rad.
     residual_servo_kp: tuple[float, ...] | None = None
     residual_servo_kv: tuple[float, ...] | None = None
-    #: The servos' torque limits, N·m (the law is clipped to them); None = unlimited.
     residual_servo_limit: tuple[float, ...] | None = None
-    #: Factor c of the adaptive residual limit (0 = off): outside a grace, a joint's limit
-    #: margin·threshold is lowered to max(residual_adaptive_floor, c·P), P its largest |r|
-    #: over the last `residual_adaptive_window` s, never raised: a joint whose residual
-    #: has been quiet flags a smaller rise than the worst calibrated motion allows.
     residual_adaptive: float = 0.0
-    #: s of residual history behind P (0.25 to 2 s).
     residual_adaptive_window: float = 0.5
-    #: N·m: the adaptive limit never goes below this.
     residual_adaptive_floor: float = 0.1
 
     def __post_init__(self) -> None:

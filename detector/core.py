@@ -8,13 +8,14 @@ import numpy as np
 
 from . import _kernel
 from .arrays import check_sample
-from .command import grace_cycles, grace_step, jerk
+from .command import grace_boost, grace_cycles, grace_own
 from .config import MAX_HAMPEL_WINDOW, DetectorConfig
 from .identify import identify
 from .output import Series, StepOutput, empty_arrays
 from .residual import (
     RecentPeak,
     ResidualObserver,
+    adaptive_limit,
     check_terms,
     check_threshold,
     fuse_modes,
@@ -145,10 +146,9 @@ class Detector:
             self._obs.set_gain(cfg.residual_gain, cfg.dt)
             self._obs.set_servo(*servo)
 
-    def _limit(self, r: np.ndarray, q_des: np.ndarray) -> np.ndarray:
-        """This cycle's limit on |r| (`residual_limit`, the same values); pushes `r` into
-        the recent peak. Call before this cycle's sample is pushed (the grace reads the
-        history)."""
+    def _limit(self, r: np.ndarray, own: np.ndarray | None) -> np.ndarray:
+        """This cycle's limit on |r| (`residual_limit`, the same values), `own` the grace
+        mask of the cycle (None: no grace); pushes `r` into the recent peak."""
         if self._thr is None:  # never: a residual mode's config requires the threshold
             raise RuntimeError("residual observer without a residual_threshold")
         cfg, static = self._cfg, np.asarray(self._cfg.residual_margin * self._thr)
@@ -156,19 +156,14 @@ class Detector:
             return static
         peak = self._peak.peak()
         self._peak.push(r)
-        if peak is None or (cfg.grace > 0 and self._in_grace(q_des)):
+        if peak is None or (own is not None and own.any()):
             return static
-        return np.minimum(
-            static, np.maximum(cfg.residual_adaptive_floor, cfg.residual_adaptive * peak)
-        )
+        return adaptive_limit(static, peak, cfg.residual_adaptive, cfg.residual_adaptive_floor)
 
-    def _in_grace(self, q_des: np.ndarray) -> bool:
-        """Whether any joint is in grace this cycle (`grace_step`'s mask, any joint)."""
-        cfg, g = self._cfg, grace_cycles(self._cfg)
-        pd = np.concatenate([self._latest(g + 2)[3], q_des[:, None]], axis=1)
-        j = jerk(pd[:, :g], pd[:, 1 : g + 1], pd[:, 2 : g + 2], pd[:, 3 : g + 3], cfg.dt)
-        with np.errstate(invalid="ignore"):
-            return bool((j > cfg.grace_jerk).any())
+    def _own_grace(self, q_des: np.ndarray) -> np.ndarray:
+        """`grace_own` of this cycle, from the stored commands (call before pushing it)."""
+        pd = np.concatenate([self._latest(grace_cycles(self._cfg) + 2)[3], q_des[:, None]], axis=1)
+        return grace_own(pd, self._cfg)
 
     def reconfigure(self, cfg: DetectorConfig) -> None:
         """Apply new settings from the next cycle on, keeping the stored samples.
@@ -260,13 +255,18 @@ class Detector:
             check_sample("q_des", q_des, shape),
         ]
         cfg, k, m = self._cfg, self._count, self._cfg.window
+        # The grace mask, once a cycle, for whoever reads it: the adaptive limit, and the
+        # numpy path's conditions after start-up (the kernel computes its own).
+        own = None
+        if cfg.grace > 0 and (self._peak is not None or (self._impl is None and k >= m)):
+            own = self._own_grace(sig[3])
         res = None
         if self._obs is not None:
             mom = check_terms("momentum", momentum, shape, cfg.mode)
             bet = check_terms("beta", beta, shape, cfg.mode)
             r, valid = self._obs.step(sig[2], mom, bet, sig[0], sig[1], sig[3])
             rfault = ~(np.isfinite(mom) & np.isfinite(bet))
-            res = (r, residual_flags(r, valid, self._limit(r, sig[3])), rfault)
+            res = (r, residual_flags(r, valid, self._limit(r, own)), rfault)
         if self._impl is not None:
             out = _kernel.unpack(self._run_kernel([s[None] for s in sig]), 0)
             _with_residual(out, res, cfg.mode, k >= m)
@@ -290,11 +290,7 @@ class Detector:
         self._stale = False
         st = self._stats
         prev = self._latest(1)[:, :, 0]
-        grace = None
-        if cfg.grace > 0:  # the commands of the last cycles (NaN before start-up)
-            g = grace_cycles(cfg)
-            pd = np.concatenate([self._latest(g + 2)[3], cur[3][:, None]], axis=1)
-            grace = grace_step(pd, cfg)
+        grace = None if own is None else (own, grace_boost(own, cfg))
         out = identify(cur, prev, st.raw, st.ready, st.filtered_median, cfg, grace)
         self._push(cur)
         if res is None:

@@ -59,6 +59,7 @@ __all__ = [
     "MAX_GATED",
     "RecentPeak",
     "ResidualObserver",
+    "adaptive_limit",
     "gate_torque",
     "median_window",
     "recent_peak",
@@ -289,16 +290,21 @@ def recent_peak(r: np.ndarray, cycles: int) -> np.ndarray:
     return out
 
 
+def adaptive_limit(static: np.ndarray, peak: np.ndarray, c: float, floor: float) -> np.ndarray:
+    """The adaptive limit where it applies: `min(static, max(floor, c · peak))`."""
+    return np.minimum(static, np.maximum(floor, c * peak))
+
+
 def residual_limit(
     static: np.ndarray, peak: np.ndarray | None, grace: np.ndarray | None, c: float, floor: float
 ) -> np.ndarray:
     """The limit `L` on |r|, `(…, n)`: `static` (`margin · threshold`, `(n,)`), lowered to
-    `max(floor, c · peak)` where `peak` is finite and no joint is in grace (`grace`
-    `(…,)` bool, None: none). `peak` None or `c` 0: `static` as it is."""
+    `adaptive_limit` where `peak` is finite and no joint is in grace (`grace` `(…,)` bool,
+    None: none). `peak` None or `c` 0: `static` as it is."""
     if peak is None or c == 0:
         return static
     with np.errstate(invalid="ignore"):
-        low = np.minimum(static, np.maximum(floor, c * peak))
+        low = adaptive_limit(static, peak, c, floor)
         use = np.isfinite(peak)
     if grace is not None:
         use &= ~np.asarray(grace)[..., None]

@@ -154,6 +154,7 @@ class ReplaySource:
         )
         self._hit_times = [t for t, _ in known]
         self._hit_dicts = tuple(h for _, h in known)
+        self._known: tuple[dict[str, Any], ...] = ()
         self._phase_row = phase_row(rec)
         self._change_rows, self._changes = _settings_changes(rec, self._t, self.detector_defaults)
         if not self.has_dynamics:
@@ -310,7 +311,10 @@ class ReplaySource:
         """The recording's hits (`GET /api/hits` objects) known at recording time `t` s:
         contact (or, for a miss, launch) at or before it, oldest first; what the live
         monitor knew then, so replayed events meet their hits."""
-        return self._hit_dicts[: bisect.bisect_right(self._hit_times, t)]
+        n = bisect.bisect_right(self._hit_times, t)
+        if n != len(self._known):  # a new tuple only when one more is known (or a seek)
+            self._known = self._hit_dicts[:n]
+        return self._known
 
     def status(self) -> dict[str, Any]:
         """The `GET /api/replay` object (times in s of the recording's clock). After a

@@ -10,7 +10,6 @@ body becomes a `sim.HitSpec`, the one typed hit of the product.
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import re
 import types
 import typing
@@ -98,31 +97,9 @@ def _attribute_docs(cls: type) -> dict[str, str]:
     return out
 
 
-def _comment_docs(cls: type) -> dict[str, str]:
-    """`#:` comments right above a field of `cls`'s source (the residual's block documents
-    its fields that way), joined into one line; fields that follow one another share it."""
-    out: dict[str, str] = {}
-    comment: list[str] = []
-    shared = ""
-    for line in inspect.getsource(cls).splitlines():
-        text = line.strip()
-        if text.startswith("#:"):
-            if shared:
-                comment, shared = [], ""
-            comment.append(text[2:].strip())
-            continue
-        m = re.match(r"^(\w+):", text)
-        if m and (comment or shared):
-            shared = shared or " ".join(comment)
-            out[m.group(1)], comment = shared, []
-            continue
-        comment, shared = [], ""
-    return out
-
-
 _DET_FIELDS = dataclasses.fields(DetectorConfig)
 _DET_TYPES = typing.get_type_hints(DetectorConfig)
-_DET_DOCS = {**_comment_docs(DetectorConfig), **_attribute_docs(DetectorConfig)}
+_DET_DOCS = _attribute_docs(DetectorConfig)
 _REACTION_DOCS = {
     "policy": "reaction to an unplanned collision: monitor (report), hold (the chain), stop, "
     "retract (hold after backing off along the commanded path)",
