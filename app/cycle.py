@@ -95,6 +95,7 @@ def state_dict(c: Cycle) -> dict[str, Any]:
         "filtered_torque": jsonable_array(out.filtered_torque),
         "residual": jsonable_array(out.residual),
         "residual_flag": np.asarray(out.residual_flag, dtype=bool).tolist(),
+        "residual_limit": jsonable_array(out.residual_limit),
         "outliers": np.asarray(out.outliers, dtype=int).tolist(),
         "planned": c.planned.tolist(),
         "held": c.held.tolist(),

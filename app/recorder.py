@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from app.errors import InvalidInput, NotAvailable
+from recordings import schemas as S
 from recordings.writer import RecordingWriter, SessionInfo, WriterConfig
 
 __all__ = ["DEFAULT_RECORD_DIR", "MAX_LISTED", "Recorder", "check_name", "describe_session"]
@@ -229,15 +230,26 @@ class Recorder:
 
 
 def _summary(path: Path) -> tuple[float | None, bool]:
-    """(duration s, complete) from the file's summary; an unfinished file has none."""
+    """(duration s, complete) from the file's summary; an unfinished file has none. The
+    duration is that of its control cycles (the `recording` metadata, as the replay and
+    the writer count it), else of all its messages (files written before it existed)."""
     from mcap.reader import make_reader
 
     try:
         with path.open("rb") as f:
-            summary = make_reader(f).get_summary()
+            reader = make_reader(f)
+            summary = reader.get_summary()
+            if summary is None or summary.statistics is None:
+                return None, False
+            names = {i.name for i in summary.metadata_indexes}
+            if S.METADATA_RECORDING in names:
+                for md in reader.iter_metadata():
+                    if md.name == S.METADATA_RECORDING:
+                        span = int(md.metadata["last_cycle_ns"]) - int(
+                            md.metadata["first_cycle_ns"]
+                        )
+                        return span / 1e9, True
     except Exception:  # cut, corrupt or not MCAP: it is listed, as incomplete
-        return None, False
-    if summary is None or summary.statistics is None:
         return None, False
     st = summary.statistics
     if not st.message_count:

@@ -41,6 +41,8 @@ def view_frame(
         tau=s.tau,
         q_des=s.q_des,
         tau_filtered=out.filtered_torque,
+        residual=out.residual,
+        residual_limit=out.residual_limit,
         values=out.values,
         thresholds=out.thresholds,
         conditions=out.conditions,

@@ -82,7 +82,7 @@ class RunSpec:
 
 def start_motion(motion: RunMotion) -> MotionName:
     """The simulator's motion a run starts in: teleop and switch start from idle."""
-    return "idle" if motion in ("teleop", "switch") else cast(MotionName, motion)
+    return "idle" if motion in ("teleop", "switch") else motion
 
 
 def hit_schedule(
@@ -91,7 +91,7 @@ def hit_schedule(
     """Every link × intensity once, in a seeded random order, `spacing` s apart."""
     pairs = [(lk, i) for lk in links for i in intensities]
     order = np.random.default_rng(seed + 104729).permutation(len(pairs))
-    return tuple((start + spacing * k, *pairs[j]) for k, j in enumerate(order))
+    return tuple((start + spacing * k, pairs[j][0], pairs[j][1]) for k, j in enumerate(order))
 
 
 def _teleop_targets(rng: np.random.Generator, free=None) -> dict[str, float]:

@@ -125,7 +125,7 @@ def flags_of(path: Path, a: dict, cfg: DetectorConfig, p, beta) -> np.ndarray:
 def _residual_part(cfg: DetectorConfig) -> DetectorConfig:
     """The residual-only setting with `cfg`'s observer and what its flag reads of the rest
     (the grace, for the adaptive limit); the conditions do not matter."""
-    keep = ("dt", "window", "grace", "grace_jerk")
+    keep = ("dt", "window", "grace", "grace_jerk", "grace_trigger")
     res = {f: getattr(cfg, f) for f in cfg.to_dict() if f.startswith("residual_") or f in keep}
     return DetectorConfig(mode="residual", **res)
 

@@ -61,11 +61,13 @@ SLIDING_125 = _BASE.replace(update="sliding", scale=(1.25, 1.25, 1.25))
 #: (own joint silent, every joint's thresholds × 2), torque slopes above
 #: `sim.robot.TORQUE_STEP_FLOOR`. A commanded change is a jerk above 1 rad/s² (not the
 #: default 3): a brake's jerk can come spread over two cycles, 2 and 4 rad/s² (held-out
-#: teleop, seed 200); the scripted sines stay under 0.1.
+#: teleop, seed 200); the scripted sines stay under 0.1. A start from rest is one too: a
+#: motion fading in from idle has no jerk to speak of (held-out switch runs, bases 200-500).
 COMMAND_AWARE_ALL = SLIDING_125.replace(
     condition1="tracking",
     grace=0.15,
     grace_jerk=1.0,
+    grace_trigger="jerk+start",
     grace_scale=2.0,
     floor=(LSB_FLOOR, LSB_FLOOR, robot.TORQUE_STEP_FLOOR),
 )
@@ -122,6 +124,7 @@ ADAPTIVE = {
     "residual_adaptive_floor": RESIDUAL_FLOOR,
     "grace": COMMAND_AWARE_ALL.grace,
     "grace_jerk": COMMAND_AWARE_ALL.grace_jerk,
+    "grace_trigger": COMMAND_AWARE_ALL.grace_trigger,
 }
 
 
@@ -161,7 +164,8 @@ SETTINGS: tuple[Setting, ...] = (
     ),
     Setting(
         "command-aware",
-        "Δ(Pc − Pd) + sliding + grace 0.15 s (×2, from a 1 rad/s² jerk) + 2 of 3 + "
+        "Δ(Pc − Pd) + sliding + grace 0.15 s (×2, from a 1 rad/s² jerk or a start from "
+        "rest) + 2 of 3 + "
         "torque-step floor, "
         "scale fitted on calibration runs",
         _fitted_command,

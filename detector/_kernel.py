@@ -108,6 +108,7 @@ def params(cfg: DetectorConfig) -> tuple[np.ndarray, np.ndarray]:
             cfg.condition1 == "tracking",
             need,
             g,
+            cfg.grace_trigger == "jerk+start",
         ],
         dtype=np.int64,
     )

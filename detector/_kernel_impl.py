@@ -476,11 +476,13 @@ def run(
     passing two dozen arrays, cost 12 % of a block-mode run). Returns the newest column.
 
     `prm` float64: dt, n_sigmas, scale ×3, floor ×3, grace_jerk, grace_scale.
-    `iprm` int64: window, h, linear fill, tracking, fusion need (1-3), grace cycles G.
+    `iprm` int64: window, h, linear fill, tracking, fusion need (1-3), grace cycles G,
+    a start from rest is a commanded change (`detector.command.trigger`).
     """
     n = x[0].shape[1]
     cap = hist.shape[2] // 2
     m, h, linear, tracking, need, g = iprm[0], iprm[1], iprm[2], iprm[3], iprm[4], iprm[5]
+    start = iprm[6] != 0
     dt = prm[0]
     work = np.empty((5, m))  # scratch of `_window`
     comp = np.empty((4, 1, m))
@@ -505,14 +507,11 @@ def run(
                     for back in range(g):
                         col = base - back  # Pd[k-back] is at col (this cycle's when back == 0)
                         p0 = x[3][r, j] if back == 0 else hist[3, j, col]
-                        jerk = (
-                            abs(
-                                (p0 - hist[3, j, col - 3])
-                                - 3.0 * (hist[3, j, col - 1] - hist[3, j, col - 2])
-                            )
-                            / dd
-                        )
-                        if jerk > prm[8]:
+                        p1, p2, p3 = hist[3, j, col - 1], hist[3, j, col - 2], hist[3, j, col - 3]
+                        jerk = abs((p0 - p3) - 3.0 * (p1 - p2)) / dd
+                        if jerk > prm[8] or (
+                            start and p0 != p1 and p1 == p2 and p2 == p3 and p0 - p0 == 0.0
+                        ):
                             own[j] = True
                             break
                     body = body or own[j]

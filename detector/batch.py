@@ -84,7 +84,7 @@ def detect(
     own = None if grace is None else grace[0]
     resid = _residual(sig, cfg, momentum, beta, own) if cfg.uses_residual else None
     if resid is not None:
-        out["residual"], out["residual_flag"], rfault = resid
+        out["residual"], out["residual_flag"], rfault, out["residual_limit"] = resid
         out["fault"] |= rfault
     if n_cycles <= m:
         return Series(ready=ready, joint_ids=ids, **out)
@@ -142,8 +142,8 @@ def _residual(
     momentum: object,
     beta: object,
     own: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The momentum residual over a whole run: `(r, flag, fault)`, `(T, n)` each, from
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The momentum residual over a whole run: `(r, flag, fault, limit)`, `(T, n)` each, from
     `sig` = [q, qd, tau, q_des] and the model terms (checked first: bad terms are refused
     before any other work); `own`: `grace_series`'s mask if the caller has it."""
     shape = sig[0].shape
@@ -169,7 +169,8 @@ def _residual(
     else:
         limit = static
     flag = residual_flags(r, valid, limit)
-    return r, flag, ~(np.isfinite(mom) & np.isfinite(bet))
+    limit = np.broadcast_to(limit, shape).copy()
+    return r, flag, ~(np.isfinite(mom) & np.isfinite(bet)), limit
 
 
 def _detect_kernel(
@@ -189,9 +190,11 @@ def _detect_kernel(
     m = cfg.window
     res = _residual(sig, cfg, momentum, beta) if cfg.uses_residual else None
     out = _kernel.unpack(run_segments(sig, cfg, ids, cores() if workers is None else workers))
-    out["residual"], out["residual_flag"] = np.zeros(shape), np.zeros(shape, dtype=bool)
-    if res is not None:
-        out["residual"], out["residual_flag"], rfault = res
+    if res is None:
+        out["residual"], out["residual_flag"] = np.zeros(shape), np.zeros(shape, dtype=bool)
+        out["residual_limit"] = np.zeros(shape)
+    else:
+        out["residual"], out["residual_flag"], rfault, out["residual_limit"] = res
         out["fault"] = out["fault"] | rfault
         fused = fuse_modes(out["collision"][m:], out["residual_flag"][m:], cfg.mode)
         out["collision"][m:] = fused & ~out["fault"][m:]

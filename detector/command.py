@@ -7,7 +7,11 @@ the commanded acceleration between consecutive cycles,
 
     jerk[k] = |Pd[k] − 3·Pd[k−1] + 3·Pd[k−2] − Pd[k−3]| / dt²     (rad/s², per cycle)
 
-above `grace_jerk`. For `grace` s after one (the cycle of the change included):
+above `grace_jerk`; with `grace_trigger = "jerk+start"` also a *start from rest*, the
+command moving after three cycles unchanged (Pd[k] ≠ Pd[k−1] = Pd[k−2] = Pd[k−3]): a
+scripted motion fading in from rest starts with a jerk of 0.1-0.3 rad/s², too little to
+tell from a sine, while the servo's lag grows from nothing against thresholds of a joint
+at rest. For `grace` s after one (the cycle of the change included):
 
 - the joint's own conditions raise no flag: the servo's transient after the
   command's own step looks like an impact, and without the grace a hold → the
@@ -19,7 +23,7 @@ above `grace_jerk`. For `grace` s after one (the cycle of the change included):
 
 A smooth motion (the scripted sines change acceleration by < 0.1 rad/s² a
 cycle) never triggers either. Streaming and batch detectors call the same
-`jerk`, so they agree bit for bit.
+`trigger`, so they agree bit for bit.
 """
 
 from __future__ import annotations
@@ -28,7 +32,15 @@ import numpy as np
 
 from .config import DetectorConfig
 
-__all__ = ["grace_boost", "grace_cycles", "grace_own", "grace_series", "grace_step", "jerk"]
+__all__ = [
+    "grace_boost",
+    "grace_cycles",
+    "grace_own",
+    "grace_series",
+    "grace_step",
+    "jerk",
+    "trigger",
+]
 
 
 def grace_cycles(cfg: DetectorConfig) -> int:
@@ -41,6 +53,19 @@ def jerk(p3: np.ndarray, p2: np.ndarray, p1: np.ndarray, p0: np.ndarray, dt: flo
     NaN where an input is not finite (never a trigger)."""
     with np.errstate(invalid="ignore", over="ignore"):
         return np.abs((p0 - p3) - 3.0 * (p1 - p2)) / (dt * dt)
+
+
+def trigger(
+    p3: np.ndarray, p2: np.ndarray, p1: np.ndarray, p0: np.ndarray, cfg: DetectorConfig
+) -> np.ndarray:
+    """bool (any shape): a commanded change at the cycle of `p0`, from `Pd[k−3] .. Pd[k]`:
+    the jerk above `grace_jerk`, or (`grace_trigger = "jerk+start"`) a start from rest.
+    Never where an input is not finite."""
+    with np.errstate(invalid="ignore"):
+        hit = jerk(p3, p2, p1, p0, cfg.dt) > cfg.grace_jerk
+        if cfg.grace_trigger == "jerk+start":
+            hit |= (p0 != p1) & (p1 == p2) & (p2 == p3) & np.isfinite(p0)
+    return np.asarray(hit)
 
 
 def grace_boost(own: np.ndarray, cfg: DetectorConfig) -> np.ndarray:
@@ -56,9 +81,8 @@ def grace_own(pd: np.ndarray, cfg: DetectorConfig) -> np.ndarray:
     newest (this cycle) last; NaN for cycles not held (before start-up).
     """
     g = grace_cycles(cfg)
-    j = jerk(pd[:, :g], pd[:, 1 : g + 1], pd[:, 2 : g + 2], pd[:, 3 : g + 3], cfg.dt)
-    with np.errstate(invalid="ignore"):
-        return np.asarray(np.any(j > cfg.grace_jerk, axis=1))
+    hit = trigger(pd[:, :g], pd[:, 1 : g + 1], pd[:, 2 : g + 2], pd[:, 3 : g + 3], cfg)
+    return np.asarray(np.any(hit, axis=1))
 
 
 def grace_step(pd: np.ndarray, cfg: DetectorConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -75,8 +99,7 @@ def grace_series(pd: np.ndarray, cfg: DetectorConfig) -> tuple[np.ndarray, np.nd
     g = grace_cycles(cfg)
     own = np.zeros((t_len, n), dtype=bool)
     if g > 0 and t_len >= 4:
-        with np.errstate(invalid="ignore"):
-            trig = jerk(pd[:-3], pd[1:-2], pd[2:-1], pd[3:], cfg.dt) > cfg.grace_jerk
+        trig = trigger(pd[:-3], pd[1:-2], pd[2:-1], pd[3:], cfg)
         # trig[i] is cycle i + 3; cycle k is in grace iff a trigger fell on k-g+1 .. k.
         count = np.concatenate([np.zeros((1, n), dtype=np.int64), np.cumsum(trig, axis=0)])
         hi = count[1:]

@@ -8,7 +8,16 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal, get_args
 
-__all__ = ["Condition1", "DetectorConfig", "Fill", "Fusion", "Mode", "Update", "signal_settings"]
+__all__ = [
+    "Condition1",
+    "DetectorConfig",
+    "Fill",
+    "Fusion",
+    "GraceTrigger",
+    "Mode",
+    "Update",
+    "signal_settings",
+]
 
 Fill = Literal["linear", "clip"]
 Update = Literal["block", "sliding"]
@@ -16,6 +25,7 @@ Fusion = Literal["all", "any", "majority"]
 #: What condition 1 watches: the measured position's change (the paper) or the change of
 #: the tracking error Pc − Pd (a commanded motion moves Pd too; an impact does not).
 Condition1 = Literal["position", "tracking"]
+GraceTrigger = Literal["jerk", "jerk+start"]
 #: What gives the final flag: the paper's conditions, the momentum residual, or both fused.
 Mode = Literal["conditions", "residual", "either", "both"]
 
@@ -98,6 +108,10 @@ class DetectorConfig:
             raise its flag; 0 = none (the paper). At most (2·window − 2)·dt.
         grace_jerk: rad/s²: a change of the commanded acceleration between two cycles
             above this is a commanded change (a new target, a hold, a resume).
+        grace_trigger: what else is a commanded change: "jerk" (only the above) or
+            "jerk+start": also a start from rest, the command moving after 3 cycles
+            unchanged (a motion that fades in from rest has no jerk to speak of, but the
+            servo's lag still grows from nothing).
         grace_scale: factor (>= 1) on every joint's effective thresholds during `grace` s
             after a commanded change on any joint: the reaction torques of a commanded
             acceleration travel through the body to joints whose own command is steady.
@@ -143,6 +157,7 @@ class DetectorConfig:
     condition1: Condition1 = "position"
     grace: float = 0.0
     grace_jerk: float = 3.0
+    grace_trigger: GraceTrigger = "jerk"
     grace_scale: float = 1.0
 
     # --- model-based residual (docs/detector.md "The momentum residual"); the defaults
@@ -214,6 +229,10 @@ class DetectorConfig:
                 f"(the detector keeps 2·window samples), got {self.grace}"
             )
         set_(self, "grace_jerk", _positive_float("grace_jerk", self.grace_jerk))
+        if self.grace_trigger not in get_args(GraceTrigger):
+            raise ValueError(
+                f"grace_trigger must be one of {get_args(GraceTrigger)}, got {self.grace_trigger!r}"
+            )
         set_(self, "grace_scale", _float("grace_scale", self.grace_scale))
         if self.grace_scale < 1:
             raise ValueError(f"grace_scale must be >= 1, got {self.grace_scale}")

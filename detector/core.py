@@ -266,7 +266,8 @@ class Detector:
             bet = check_terms("beta", beta, shape, cfg.mode)
             r, valid = self._obs.step(sig[2], mom, bet, sig[0], sig[1], sig[3])
             rfault = ~(np.isfinite(mom) & np.isfinite(bet))
-            res = (r, residual_flags(r, valid, self._limit(r, own)), rfault)
+            limit = self._limit(r, own)
+            res = (r, residual_flags(r, valid, limit), rfault, limit)
         if self._impl is not None:
             out = _kernel.unpack(self._run_kernel([s[None] for s in sig]), 0)
             _with_residual(out, res, cfg.mode, k >= m)
@@ -277,6 +278,7 @@ class Detector:
             arrays["fault"] = ~np.isfinite(cur).all(axis=0)
             if res is not None:
                 arrays["residual"], arrays["residual_flag"] = res[0], res[1]
+                arrays["residual_limit"] = res[3]
                 arrays["fault"] |= res[2]
             self._push(cur)
             return StepOutput(ready=False, joint_ids=self._ids, **arrays)
@@ -293,12 +295,7 @@ class Detector:
         grace = None if own is None else (own, grace_boost(own, cfg))
         out = identify(cur, prev, st.raw, st.ready, st.filtered_median, cfg, grace)
         self._push(cur)
-        if res is None:
-            out["residual"], out["residual_flag"] = np.zeros(shape), np.zeros(shape, dtype=bool)
-        else:
-            out["residual"], out["residual_flag"] = res[0], res[1]
-            out["fault"] = out["fault"] | res[2]
-            out["collision"] = fuse_modes(out["collision"], res[1], cfg.mode) & ~out["fault"]
+        _with_residual(out, res, cfg.mode, True)
         return StepOutput(
             ready=True,
             outliers=np.where(st.ready, st.outliers, 0),
@@ -367,7 +364,7 @@ class Detector:
             ]
             return _stack(steps, self._ids, shape)
         out = _kernel.unpack(self._run_chunks(sig))
-        out["residual"], out["residual_flag"] = np.zeros(shape), np.zeros(shape, dtype=bool)
+        _with_residual(out, None, self._cfg.mode, False)
         return Series(ready=np.arange(k0, k0 + t_len) >= m, joint_ids=self._ids, **out)
 
     def _run_chunks(
@@ -391,16 +388,18 @@ CHUNK = 4096
 
 def _with_residual(
     out: dict[str, np.ndarray],
-    res: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+    res: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None,
     mode: str,
     ready: bool,
 ) -> None:
-    """Add the residual's outputs to a cycle's conditions `out` (as the numpy path does)."""
+    """Add the residual's outputs `res` = (r, flag, fault, limit) to a cycle's conditions
+    `out` and fuse the flags once `ready`."""
     if res is None:
         shape = out["collision"].shape
         out["residual"], out["residual_flag"] = np.zeros(shape), np.zeros(shape, dtype=bool)
+        out["residual_limit"] = np.zeros(shape)
         return
-    out["residual"], out["residual_flag"] = res[0], res[1]
+    out["residual"], out["residual_flag"], out["residual_limit"] = res[0], res[1], res[3]
     out["fault"] = out["fault"] | res[2]
     if ready:
         out["collision"] = fuse_modes(out["collision"], res[1], mode) & ~out["fault"]

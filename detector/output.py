@@ -35,7 +35,10 @@ class StepOutput:
     # Momentum residual (detector/residual.py): 0 / False in mode "conditions". `residual`
     # is the observer's external-torque estimate for cycle k - (residual_median - 1) / 2.
     residual: np.ndarray  # (n,) N·m
-    residual_flag: np.ndarray  # (n,) bool, |residual| > residual_margin · residual_threshold
+    residual_flag: np.ndarray  # (n,) bool, |residual| > residual_limit
+    # (n,) N·m: this cycle's limit on |residual|, margin · threshold or the adaptive limit
+    # below it (spec §8); 0 in mode "conditions".
+    residual_limit: np.ndarray
 
     @property
     def detected_ids(self) -> list[int]:
@@ -54,7 +57,7 @@ class Series:
     """A whole run: every field of `StepOutput` with a leading cycle axis `T`.
 
     From the compiled kernel the conditions' fields (all but `ready`, `joint_ids` and the
-    residual's two) are views of one buffer, about 150 bytes per joint-sample: keeping one
+    residual's three) are views of one buffer, about 150 bytes per joint-sample: keeping one
     of them keeps them all; `.copy()` it to free the rest."""
 
     ready: np.ndarray  # (T,) bool
@@ -74,6 +77,7 @@ class Series:
     joint_ids: np.ndarray  # (n,) int
     residual: np.ndarray  # (T, n) N·m
     residual_flag: np.ndarray  # (T, n) bool
+    residual_limit: np.ndarray  # (T, n) N·m
 
     def __len__(self) -> int:
         return len(self.ready)
@@ -104,4 +108,5 @@ def empty_arrays(shape: tuple[int, ...]) -> dict[str, np.ndarray]:
         "joint_ready": z(shape, dtype=bool),
         "residual": z(shape),
         "residual_flag": z(shape, dtype=bool),
+        "residual_limit": z(shape),
     }

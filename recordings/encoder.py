@@ -78,6 +78,7 @@ class McapEncoder:
         self._last_codes: np.ndarray | None = None
         self._last_scene_t = -np.inf
         self._last_t_ns = 0
+        self._first_t_ns: int | None = None
         self._n = 0
 
     def tell(self) -> int:
@@ -87,6 +88,15 @@ class McapEncoder:
         self.w.flush()
 
     def finish(self) -> None:
+        first = self._first_t_ns if self._first_t_ns is not None else 0
+        self.w.add_metadata(
+            S.METADATA_RECORDING,
+            {
+                "cycles": str(self._n),
+                "first_cycle_ns": str(first),
+                "last_cycle_ns": str(self._last_t_ns if self._n else first),
+            },
+        )
         self.w.finish()
         self._f.flush()
 
@@ -96,6 +106,8 @@ class McapEncoder:
     def write_cycle(self, c: CycleLike) -> None:
         t_ns = to_ns(c.t)
         self._last_t_ns = t_ns
+        if self._first_t_ns is None:
+            self._first_t_ns = t_ns
         pub = round(float(c.wall_time) * 1e9) if getattr(c, "wall_time", 0) else t_ns
         s, out = c.sample, c.out
         names = self.names

@@ -17,6 +17,7 @@ __all__ = [
     "JOINT_STATE_SCHEMA",
     "JOINT_STATE_TYPE",
     "JSON_SCHEMAS",
+    "METADATA_RECORDING",
     "METADATA_SESSION",
     "PROFILE",
     "QPOS_SCHEMA",
@@ -48,6 +49,10 @@ TOPIC_TF = "/tf"  # foxglove.FrameTransforms: each link's pose in "world", decim
 TOPIC_SCENE = "/scene"  # foxglove.SceneUpdate: link geometry coloured by state
 
 METADATA_SESSION = "session"
+#: Written when a recording is finished: `cycles`, `first_cycle_ns`, `last_cycle_ns` (the
+#: session times of its first and last control cycle; operator actions and events may
+#: fall outside them).
+METADATA_RECORDING = "recording"
 ATTACHMENT_MODEL = "model.xml"  # the MuJoCo MJCF of the robot (media type application/xml)
 
 _SEP = "=" * 80

@@ -162,3 +162,18 @@ def test_a_hit_point_far_from_its_link_is_refused_naming_point(client):
     assert len(client.get("/api/hits").json()) == before
     r = client.post("/api/hits", json={"link": "imu_link"})  # no geometry to hit
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "link"], r.text
+
+
+def test_null_is_a_setting_value_only_where_the_schema_offers_it(session, client):
+    props = client.get("/openapi.json").json()["components"]["schemas"]["ConfigUpdate"][
+        "properties"
+    ]
+    nullable = {k for k, v in props.items() if {"type": "null"} in v.get("anyOf", [])}
+    per_joint = ("threshold", "gate", "servo_kp", "servo_kv", "servo_limit")
+    assert nullable == {f"residual_{name}" for name in per_joint}
+    before = client.get("/api/config").json()
+    for field in ("grace", "window", "scale", "policy", "preset"):
+        r = client.put("/api/config", json={field: None})
+        assert r.status_code == 422, field
+        assert r.json()["detail"][0]["loc"] == ["body", field]
+    assert client.get("/api/config").json() == before

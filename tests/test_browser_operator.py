@@ -214,7 +214,7 @@ def test_plot_tick_labels_differ_and_carry_units(page, api):
     def y_ticks():
         per_chart = page.evaluate(Y_TICKS)
         return (
-            per_chart if len(per_chart) == 4 and all(len(set(v)) >= 2 for v in per_chart) else None
+            per_chart if len(per_chart) == 5 and all(len(set(v)) >= 2 for v in per_chart) else None
         )
 
     wait_for(y_ticks, timeout=30, every=0.5, what="distinct y tick labels on every chart")

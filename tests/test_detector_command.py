@@ -24,6 +24,7 @@ def command_configs(draw):
         condition1=draw(st.sampled_from(["position", "tracking"])),
         grace=draw(st.sampled_from([0.0, cfg.dt, 3 * cfg.dt, g_max])),
         grace_jerk=draw(st.sampled_from([0.5, 3.0, 1e6])),
+        grace_trigger=draw(st.sampled_from(["jerk", "jerk+start"])),
         grace_scale=draw(st.sampled_from([1.0, 2.0, 1e3])),
     )
 
@@ -102,6 +103,7 @@ def test_paper_preset_is_unchanged():
         ({"grace_jerk": 0.0}, "grace_jerk"),
         ({"grace_jerk": float("nan")}, "grace_jerk"),
         ({"grace_scale": 0.5}, "grace_scale"),
+        ({"grace_trigger": "start"}, "grace_trigger"),
     ],
 )
 def test_bad_options_name_the_field(change, field):
@@ -144,6 +146,31 @@ def test_grace_follows_a_commanded_change_for_its_duration():
     for k in (100, 101, 105, 106):
         o, b = grace_step(q_des[k - g - 2 : k + 1].T, cfg)
         assert o.tolist() == own[k].tolist() and b.tolist() == boost[k].tolist()
+
+
+def test_a_start_from_rest_is_a_commanded_change_with_jerk_start():
+    # Joint 0 fades in from rest as a scripted motion does (jerk 0.02 rad/s², far under
+    # any grace_jerk); joint 1 moves all along (a sine, never at rest); joint 2 rests.
+    t_len, start = 200, 100
+    k = np.arange(t_len)
+    q_des = np.zeros((t_len, 3))
+    q_des[start:, 0] = 0.5 * 0.02 * ((k[start:] - start) * 0.008) ** 3 / 3
+    q_des[:, 1] = 0.1 * np.sin(2 * np.pi * k * 0.008 / 4.0)
+    cfg = DetectorConfig(grace=0.04, grace_jerk=1.0)  # 5 cycles
+    assert not grace_series(q_des, cfg)[0].any()
+    own, _ = grace_series(q_des, cfg.replace(grace_trigger="jerk+start"))
+    # Pd first differs from the cycle before at start + 1: a grace of 5 cycles from there.
+    assert own[:, 0].tolist() == [start + 1 <= c <= start + 5 for c in range(t_len)]
+    assert not own[:, 1:].any()
+    # A hit on the joint just after it starts moving is graced; the stream agrees.
+    q = q_des.copy()
+    q[start + 3 :, 0] += 0.01
+    sig = (q, np.zeros_like(q), np.zeros_like(q), q_des)
+    base = DetectorConfig(fusion="any", update="sliding", condition1="tracking", grace=0.04)
+    plain = detect(*sig, base)
+    graced = detect(*sig, base.replace(grace_trigger="jerk+start"))
+    assert plain.collision[start + 3, 0] and not graced.collision[start + 3, 0]
+    _assert_step_equals_detect(sig, base.replace(grace_trigger="jerk+start"))
 
 
 def test_grace_silences_the_joint_whose_command_jumped():

@@ -52,6 +52,30 @@ def test_shipped_default_is_quiet_in_motion_where_the_paper_preset_is_not(motion
     assert not flags["shipped"][warm:].any()
 
 
+def test_a_motion_started_from_idle_raises_no_flag():
+    # A scripted motion fades in from rest: its jerk (0.1-0.3 rad/s²) starts no grace, but
+    # the torso and neck yaws' lag grows from nothing against thresholds at rest. The
+    # start from rest is a commanded change (grace_trigger "jerk+start"); with "jerk"
+    # alone about one start in five flags 30-40 ms after it (4 of these 16 here).
+    shipped = _shipped()
+    assert shipped.grace_trigger == "jerk+start"
+    flagged = {"shipped": 0, "jerk only": 0}
+    for seed in range(8):
+        for motion in ("twist", "head_sweep"):
+            s = Simulator(SimConfig(seed=seed, motion="idle"))
+            dets = {
+                "shipped": Detector(shipped, 29),
+                "jerk only": Detector(shipped.replace(grace_trigger="jerk"), 29),
+            }
+            before = _drive(s, dets, 187 * 0.008)
+            assert not before["shipped"][125:].any()
+            s.set_motion(motion)
+            after = _drive(s, dets, 0.8)
+            for name, f in after.items():
+                flagged[name] += bool(f.any())
+    assert flagged["shipped"] == 0 and flagged["jerk only"] >= 2, flagged
+
+
 def test_shipped_default_flags_a_hard_wrist_hit_while_waving():
     s = Simulator(SimConfig(seed=8, motion="wave"))
     det = {"shipped": Detector(_shipped(), 29)}

@@ -68,6 +68,7 @@ def every_option(draw, max_window: int = 12) -> DetectorConfig:
         condition1=draw(st.sampled_from(["position", "tracking"])),
         grace=g * cfg.dt,
         grace_jerk=draw(st.sampled_from([1e-3, 3.0, 1e3])),
+        grace_trigger=draw(st.sampled_from(["jerk", "jerk+start"])),
         grace_scale=draw(st.sampled_from([1.0, 1.5, 4.0])),
     )
 

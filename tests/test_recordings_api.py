@@ -61,6 +61,11 @@ def test_record_from_the_start_then_stop_start_list_and_download(api, rec_dir):
     assert d.status_code == 200 and d.content == (rec_dir / first).read_bytes()
     rec = read_recording(rec_dir / second)
     assert rec.complete and rec.n_cycles > 0
+    # The listing's duration is that of the cycles, as the writer and a replay count it (the
+    # stop action, stamped after the last cycle, is not part of it).
+    listing = {e["name"]: e for e in api.get("/api/recordings").json()}
+    assert listing[second]["duration"] == pytest.approx(rec.duration, abs=1e-9)
+    assert listing[first]["duration"] == pytest.approx(st["duration"], abs=1e-9)
     ops = [(o["args"].get("action"), o["ok"], o["sender"].split(":")[0]) for o in rec.operator]
     # The refused second start is in the log too, with its error.
     assert ops == [("start", True, "api"), ("start", False, "api"), ("stop", True, "api")]

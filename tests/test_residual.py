@@ -318,6 +318,12 @@ def test_adaptive_limit_flags_a_push_far_below_the_static_threshold():
     assert not adaptive.residual_flag[:200].any() and not adaptive.residual_flag[:, 1:].any()
     # Once the push has been there for the window, it is the recent level: the flag ends.
     assert not adaptive.residual_flag[200 + 60 :].any()
+    # The limit is reported: static (margin · 5 N·m) until the history exists, then lowered
+    # to c · the recent peak (at least the floor), and the flag is |r| over it.
+    np.testing.assert_array_equal(static.residual_limit, 5.0)
+    lim = adaptive.residual_limit
+    assert (lim[:31] == 5.0).all() and (lim[60:200] < 1.0).all() and (lim >= 0.1).all()
+    np.testing.assert_array_equal(adaptive.residual_flag, np.abs(adaptive.residual) > lim)
 
 
 def test_adaptive_limit_is_never_above_the_static_one_and_waits_for_its_history():

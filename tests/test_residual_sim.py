@@ -134,6 +134,11 @@ def test_session_runs_the_residual_mode_live():
         assert any(j["residual"] != 0 for j in joints) and not any(
             j["residual_flag"] for j in joints
         )
+        # Each joint's limit is its calibrated threshold × margin (no adaptive limit here),
+        # and |r| is under it.
+        margin, thr = det.get("residual_margin", 1.0), det["residual_threshold"]
+        assert [j["residual_limit"] for j in joints] == pytest.approx([margin * v for v in thr])
+        assert all(abs(j["residual"]) <= j["residual_limit"] for j in joints)
         session.set_config({"mode": "conditions"})
         assert not session._source.wants_dynamics
         session.set_config({"mode": "either"})

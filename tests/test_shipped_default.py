@@ -27,6 +27,7 @@ def test_the_shipped_default_is_either_with_per_joint_residual_thresholds(mounte
     # the signal part is exactly the conditions half of the fused setting
     assert full.replace(mode="conditions", **_residual_defaults()) == signals
     assert signals.condition1 == "tracking" and signals.update == "sliding"
+    assert signals.grace > 0 and signals.grace_trigger == "jerk+start"
     assert signals.floor[2] == pytest.approx(robot.TORQUE_STEP_FLOOR)
 
 

@@ -14,7 +14,7 @@ from web.colors import PALETTE, STATES, LinkColorer
 from web.panels.events import event_rows, event_table, kind_of
 from web.panels.settings import LABELS, _kind, count_lsb, detector_fields
 from web.panels.status import banner_html, health_html
-from web.plots import decimate, pick_unit
+from web.plots import CHARTS, SignalBuffer, decimate, pick_unit
 from web.protocol import JointMeta, ViewFrame
 
 JOINTS = [
@@ -65,6 +65,20 @@ def _frame(**kw) -> ViewFrame:
         excess_torque=z,
     )  # fmt: skip
     return ViewFrame(**{**base, **kw})
+
+
+def test_residual_chart_plots_the_magnitude_beside_the_limit():
+    n = len(JOINTS)
+    col_r, col_limit = next(c.cols for c in CHARTS if c.title.startswith("residual"))
+    buf = SignalBuffer(4, n)
+    r, limit = np.linspace(-2.0, 2.0, n), np.full(n, 1.5)
+    buf.push(_frame(cycle=1, residual=r, residual_limit=limit))
+    buf.push(_frame(cycle=2, t=10.008))  # a backend without the residual: a gap
+    _, x = buf.series(n - 1)
+    assert x[0, col_r] == pytest.approx(2.0) and x[0, col_limit] == 1.5
+    assert np.isnan(x[1, [col_r, col_limit]]).all()
+    _, x0 = buf.series(0)
+    assert x0[0, col_r] == pytest.approx(2.0)  # |−2|
 
 
 EVENTS = [

@@ -1,5 +1,6 @@
-"""Live uPlot charts of one joint: each condition's value beside its threshold, in units
-chosen for the signal's size, against session time, over ≥ 30 s of history.
+"""Live uPlot charts of one joint: each condition's value beside its threshold, the
+momentum residual beside its limit, in units chosen for the signal's size, against
+session time, over ≥ 30 s of history.
 
 uPlot (viser's `add_uplot`) resends every array on each update, so the history (all
 joints, every frame the viewer sees) is decimated to at most `points` per series for
@@ -17,7 +18,7 @@ import viser.uplot as uplot
 
 from .protocol import ViewFrame
 
-N_SIGNALS = 8  # tau, tau_filtered, then (value, threshold) for v3, v2, v1
+N_SIGNALS = 10  # tau, tau_filtered, (value, threshold) for v3, v2, v1, then |r|, its limit
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,9 @@ CHARTS = (
     ),
     Chart("C3 torque slope", (2, 3), ("v3 torque slope", "S_max threshold"), "torque_rate"),
     Chart("torque", (0, 1), ("measured Tc", "Hampel-filtered T̂"), "torque"),
+    Chart(
+        "residual |r| (0 in mode conditions)", (8, 9), ("|r| momentum residual", "limit"), "torque"
+    ),
 )
 _STROKES = ("#1f5fbf", "#d62728")
 
@@ -58,7 +62,8 @@ def pick_unit(quantity: str, magnitude: float) -> tuple[str, float]:
 
 
 class SignalBuffer:
-    """The last `size` frames of 8 signals for all n joints: t (size,), x (size, n, 8)."""
+    """The last `size` frames of the signals for all n joints: t (size,),
+    x (size, n, N_SIGNALS)."""
 
     def __init__(self, size: int, n_joints: int) -> None:
         self._t = np.full(size, np.nan)
@@ -79,6 +84,10 @@ class SignalBuffer:
         row[:, 2], row[:, 3] = f.values[:, 2], f.thresholds[:, 2]
         row[:, 4], row[:, 5] = f.values[:, 1], f.thresholds[:, 1]
         row[:, 6], row[:, 7] = f.values[:, 0], f.thresholds[:, 0]
+        if f.residual is not None and f.residual_limit is not None:
+            row[:, 8], row[:, 9] = np.abs(f.residual), f.residual_limit
+        else:
+            row[:, 8:] = np.nan
         self._i = (i + 1) % len(self._t)
         self._count = min(self._count + 1, len(self._t))
 
@@ -87,7 +96,7 @@ class SignalBuffer:
         return None if self._count == 0 else float(self._t[(self._i - 1) % len(self._t)])
 
     def series(self, joint: int) -> tuple[np.ndarray, np.ndarray]:
-        """Time (k,) and signals (k, 8) of one joint, oldest first."""
+        """Time (k,) and signals (k, N_SIGNALS) of one joint, oldest first."""
         order = np.roll(np.arange(len(self._t)), -self._i)[-self._count :]
         return self._t[order], self._x[order, joint, :].astype(float)
 
@@ -137,7 +146,8 @@ def _pinned(t, a, b, t0: float, t1: float):
 
 
 class JointPlots:
-    """The four charts of the selected joint (value and threshold per condition)."""
+    """The charts of the selected joint: value and threshold per condition, the torque,
+    the residual and its limit."""
 
     def __init__(self, gui: viser.GuiApi, points: int = 300) -> None:
         self._points = points

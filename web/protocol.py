@@ -89,6 +89,10 @@ class ViewFrame:
     # robot-obstacle contact: link, peak_force, verdict, ...), oldest first.
     obstacles: Sequence[Mapping[str, Any]] = ()
     contacts: Sequence[Mapping[str, Any]] = ()
+    # The momentum residual (N·m, (n,)) and this cycle's limit on |residual| (N·m, (n,)):
+    # zeros in mode "conditions"; None: a backend without them.
+    residual: np.ndarray | None = None
+    residual_limit: np.ndarray | None = None
 
 
 class MonitorBackend(Protocol):

@@ -97,6 +97,11 @@ def _attribute_docs(cls: type) -> dict[str, str]:
     return out
 
 
+def _no_default(schema: dict[str, Any]) -> None:
+    """Leave a partial update's placeholder default out of its field's schema."""
+    schema.pop("default", None)
+
+
 _DET_FIELDS = dataclasses.fields(DetectorConfig)
 _DET_TYPES = typing.get_type_hints(DetectorConfig)
 _DET_DOCS = _attribute_docs(DetectorConfig)
@@ -109,25 +114,38 @@ _REACTION_DOCS = {
 #: A partial `PUT /api/config` body: any detector setting (docs/spec/detector.md) and the
 #: reaction. `dt` is read-only: accepted only unchanged, so a GET body can be sent back.
 #: Generated at import; to a type checker it is a request model like the others.
+#: A field left out is unchanged (its default None is never validated, nor sent: the
+#: changes are the fields set); `null` is a value only where the setting admits None
+#: (the per-joint residual settings), so the schema offers it only there.
 _update_fields: dict[str, Any] = {
     f.name: (
-        _json_type(_DET_TYPES[f.name], f.name) | None,
-        Field(None, description=_DET_DOCS.get(f.name)),
+        _json_type(_DET_TYPES[f.name], f.name),
+        Field(None, description=_DET_DOCS.get(f.name), json_schema_extra=_no_default),
     )
     for f in _DET_FIELDS
 }
 _update_fields["preset"] = (
-    Preset | None,
+    Preset,
     Field(
         None,
         description="start from named settings, other fields on top: paper (the paper's "
         "preset exactly), default (this source's shipped default), startup (as started)",
+        json_schema_extra=_no_default,
     ),
 )
-_update_fields["policy"] = (Policy | None, Field(None, description=_REACTION_DOCS["policy"]))
+_update_fields["policy"] = (
+    Policy,
+    Field(None, description=_REACTION_DOCS["policy"], json_schema_extra=_no_default),
+)
 _update_fields["hold_time"] = (
-    float | None,
-    Field(None, gt=0, le=MAX_HOLD_TIME, description=_REACTION_DOCS["hold_time"]),
+    float,
+    Field(
+        None,
+        gt=0,
+        le=MAX_HOLD_TIME,
+        description=_REACTION_DOCS["hold_time"],
+        json_schema_extra=_no_default,
+    ),
 )
 _ConfigUpdate: Any = create_model(
     "ConfigUpdate",
@@ -297,7 +315,12 @@ class StateJoint(_Response):
     residual: float | None = Field(
         default=None, description="momentum residual, N·m (0 in mode 'conditions')"
     )
-    residual_flag: bool = Field(default=False, description="|residual| over its threshold")
+    residual_flag: bool = Field(default=False, description="|residual| over residual_limit")
+    residual_limit: float | None = Field(
+        default=None,
+        description="this cycle's limit on |residual|, N·m: margin · threshold, or the "
+        "adaptive limit below it (0 in mode 'conditions')",
+    )
 
 
 class StateResponse(_Response):
