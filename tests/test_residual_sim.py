@@ -134,11 +134,23 @@ def test_session_runs_the_residual_mode_live():
         assert any(j["residual"] != 0 for j in joints) and not any(
             j["residual_flag"] for j in joints
         )
-        # Each joint's limit is its calibrated threshold × margin (no adaptive limit here),
-        # and |r| is under it.
-        margin, thr = det.get("residual_margin", 1.0), det["residual_threshold"]
-        assert [j["residual_limit"] for j in joints] == pytest.approx([margin * v for v in thr])
+        # Each joint's limit: the shipped adaptive one, at most its calibrated threshold ×
+        # margin and at least the floor; |r| is under it. Without the adaptive limit it is
+        # the static one.
+        cfg = session.config()
+        static = [cfg["residual_margin"] * v for v in det["residual_threshold"]]
+        limits = [j["residual_limit"] for j in joints]
+        assert cfg["residual_adaptive"] > 0 and limits != pytest.approx(static)
+        floor = cfg["residual_adaptive_floor"]
+        assert all(floor <= lim <= s + 1e-9 for lim, s in zip(limits, static))
         assert all(abs(j["residual"]) <= j["residual_limit"] for j in joints)
+        session.set_config({"residual_adaptive": 0.0})
+
+        def static_limits():
+            got = [j["residual_limit"] for j in session.state()["joints"]]
+            return got == pytest.approx(static)
+
+        wait_for(static_limits, what="the static limits after the adaptive one is off")
         session.set_config({"mode": "conditions"})
         assert not session._source.wants_dynamics
         session.set_config({"mode": "either"})
