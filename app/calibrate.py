@@ -59,7 +59,10 @@ class CalibrationConfig:
     #: commanded only now and then (1-4 of 17 per target; a switch every 6 s).
     teleop_seconds: float = 90.0
     mounted: bool = True
-    gain: float = 50.0
+    #: Observer gain K (1/s): 100 caught more light and medium hits than 50 with no false
+    #: alarm on the campaign's calibration and held-out runs; 200 raised some
+    #: (docs/detector.md, "The momentum residual").
+    gain: float = 100.0
     median: int = 1
     safety: float = 1.5
     floor: float = 0.1

@@ -25,6 +25,8 @@ Fusion = Literal["all", "any", "majority"]
 #: What condition 1 watches: the measured position's change (the paper) or the change of
 #: the tracking error Pc − Pd (a commanded motion moves Pd too; an impact does not).
 Condition1 = Literal["position", "tracking"]
+#: What is a commanded change besides a jump of the commanded acceleration: nothing more, or
+#: also a start from rest (detector/command.py).
 GraceTrigger = Literal["jerk", "jerk+start"]
 #: What gives the final flag: the paper's conditions, the momentum residual, or both fused.
 Mode = Literal["conditions", "residual", "either", "both"]
