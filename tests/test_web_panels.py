@@ -239,3 +239,45 @@ def test_decimal_settings_keep_their_decimals_in_the_panel(viser_server):
     assert shown == {"residual_adaptive_window": 0.5, "grace": 0.15, "window": 20}
     panel.settings["residual_adaptive_floor"].widgets[0].value = 0.25  # as typed
     assert panel.settings["residual_adaptive_floor"].read() == 0.25
+
+
+def test_the_plots_follow_the_hit_links_joint_of_a_chain_flagged_at_once(viser_server):
+    from web.config import ViewerConfig
+    from web.shared import SharedPanels
+
+    panels = SharedPanels(viser_server.gui, JOINTS, ViewerConfig())
+    chain = [
+        {"id": jid, "t_first": 5.012, "conditions": [1, 1, 0], "planned": False}
+        for jid in (5, 21, 27)  # the whole arm and the torso flag in one cycle, by ID
+    ]
+    hit_event = {**EVENTS[1], "event_id": 7, "joints": chain}
+    panels.update(_frame(events=[hit_event], hits=HITS))
+    assert panels._select.value == "21 r_arm_wr_p"  # the hit link's joint, not ID 5
+    # No known hit (a real robot): the first joint of the first cycle.
+    unknown = {**hit_event, "event_id": 8, "hit_id": None}
+    panels.update(_frame(events=[unknown], hits=HITS))
+    assert panels._select.value == "5 r_arm_sh_p2"
+    # A joint flagged a cycle earlier than the hit link's stays first.
+    early = [{**chain[2], "t_first": 5.004}, *chain[:2]]
+    panels.update(_frame(events=[{**hit_event, "event_id": 9, "joints": early}], hits=HITS))
+    assert panels._select.value == "27 torso_y"
+
+
+def test_a_chart_keeps_its_unit_while_the_signal_stays_readable_in_it(viser_server):
+    from web.plots import JointPlots
+
+    n = len(JOINTS)
+    k = next(i for i, c in enumerate(CHARTS) if c.title.startswith("residual"))
+    plots = JointPlots(viser_server.gui)
+    units = []
+    for step, r in enumerate((0.1, 0.8, 0.1, 12.0, 0.3, 0.001)):
+        buf = SignalBuffer(8, n)
+        for i in range(3):
+            t = 10.0 + step + 0.008 * i
+            buf.push(_frame(cycle=100 * step + i, t=t, residual=np.full(n, r),
+                            residual_limit=np.full(n, r / 2)))  # fmt: skip
+        plots.update(buf, 0, 10.0 + step - 1.0, 10.0 + step + 0.1)
+        units.append(plots.units[k])
+    # 0.1 N·m reads as 100 mN·m; a spike to 0.8 stays in mN·m (800), back to 0.1 too; 12 N·m
+    # (12 000 mN·m) changes it, and it then stays N·m down to 0.3 but not to 1 mN·m.
+    assert units == ["mN·m", "mN·m", "mN·m", "N·m", "N·m", "mN·m"]

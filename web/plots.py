@@ -52,6 +52,12 @@ UNITS: dict[str, tuple[tuple[str, float, float], ...]] = {
 }
 
 
+#: A chart keeps its unit while the signal reads between these numbers in it: a unit change
+#: re-creates the chart in the browser (which then drew nothing, now and then, on a
+#: residual crossing 0.5 N·m), so a spike entering or leaving the window must not flip it.
+KEEP_UNIT = (0.05, 5000.0)
+
+
 def pick_unit(quantity: str, magnitude: float) -> tuple[str, float]:
     """(label, factor) so that `magnitude` (SI) reads as a number of order 1-1000."""
     for label, factor, least in UNITS[quantity]:
@@ -190,7 +196,7 @@ class JointPlots:
             both = np.concatenate([a, b])
             both = both[np.isfinite(both)]
             mag = float(np.max(np.abs(both))) if both.size else 0.0
-            unit, factor = pick_unit(chart.quantity, mag)
+            unit, factor = self._unit(k, chart.quantity, mag)
             if unit != self._units[k]:  # a new unit: relabel (rare; re-creates the chart)
                 self._units[k] = unit
                 h.series = self._series(chart, unit)
@@ -202,6 +208,17 @@ class JointPlots:
             av = np.nan_to_num(a * factor, nan=0.0, posinf=0.0, neginf=0.0)
             bv = np.nan_to_num(b * factor, nan=0.0, posinf=0.0, neginf=0.0)
             h.data = _pinned(t, av, bv, t0, t1)
+
+    def _unit(self, k: int, quantity: str, magnitude: float) -> tuple[str, float]:
+        """Chart `k`'s unit: the one it shows while `magnitude` reads within `KEEP_UNIT`
+        in it (or is 0: nothing to show), else `pick_unit`'s."""
+        current = self._units[k]
+        for label, factor, _ in UNITS[quantity]:
+            if label == current and (
+                magnitude == 0 or KEEP_UNIT[0] <= magnitude * factor < KEEP_UNIT[1]
+            ):
+                return label, factor
+        return pick_unit(quantity, magnitude)
 
     @property
     def units(self) -> list[str | None]:

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import viser
 
@@ -102,7 +103,7 @@ class SharedPanels:
         self._follow(f)
 
     def _follow(self, f: ViewFrame) -> None:
-        """Point the plots at the first joint of the newest unplanned event (unless pinned)."""
+        """Point the plots at the newest unplanned event's joint (unless pinned)."""
         if self._pin.value:
             return
         for ev in reversed(list(f.events)[-5:]):
@@ -110,8 +111,24 @@ class SharedPanels:
                 continue
             if ev.get("event_id") != self._followed:
                 self._followed = ev.get("event_id")
-                self._select_id(ev["joints"][0].get("id"))
+                self._select_id(self._event_joint(ev, f.hits))
             return
+
+    def _event_joint(self, ev: Mapping[str, Any], hits: Sequence[Mapping[str, Any]]) -> object:
+        """The joint to plot for event `ev`: of the joints it flagged first (a hit's whole
+        chain often flags in one cycle, listed by ID, shoulder before wrist), the one that
+        moves the hit link when the event is a known hit; else the first of them."""
+        joints = ev["joints"]
+        t0 = min(float(j.get("t_first") or 0.0) for j in joints)
+        first = [j.get("id") for j in joints if float(j.get("t_first") or 0.0) == t0]
+        hit_id = ev.get("hit_id")
+        hit = None if hit_id is None else next((h for h in hits if h.get("hit_id") == hit_id), None)
+        if hit is not None:
+            link_ids = {m.id for m in self._joints if m.link == hit.get("link")}
+            for jid in first:
+                if jid in link_ids:
+                    return jid
+        return first[0]
 
     def _select_id(self, joint_id: object) -> None:
         for label, j in zip(self._labels, self._joints):
@@ -131,7 +148,7 @@ class SharedPanels:
         if ev.get("joints"):
             # The viewer asked for this joint: keep it.
             self._pin.value = True  # type: ignore[misc]  # viser 1.1.1 typing: value setter
-            self._select_id(ev["joints"][0].get("id"))
+            self._select_id(self._event_joint(ev, f.hits if f else ()))
         self._span = (t0 + EVENT_SPAN[0], t0 + EVENT_SPAN[1])
         self._span_tag = f" · event #{event_id}"
         self._freeze.value = True  # type: ignore[misc]  # viser 1.1.1 typing: value setter
