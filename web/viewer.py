@@ -323,7 +323,7 @@ class Viewer:
                         self._safe(self._sync_clients, last_config)
                 if now >= next_plot:
                     next_plot = now + plot_dt
-                    self._safe(self._shared.update_plots)
+                    self._safe(self._update_plots)
             # Sample frames at about the control rate so the plots keep short spikes.
             self._stop.wait(0.008)
 
@@ -341,6 +341,12 @@ class Viewer:
             logs = [c.log for c in self._clients.values() if c.log is not None and c.log.is_open]
         for log in logs:
             log.refresh(f.events, f.hits, f.contacts)
+
+    def _update_plots(self) -> None:
+        # One message group: a chart whose unit changes is re-created from its series and
+        # axes, and must get its data with them.
+        with self.server.atomic():
+            self._shared.update_plots()
 
     def _draw(self, f: ViewFrame, now: float) -> None:
         held = np.isin(self._joint_names, list(f.held)) if f.held else None
