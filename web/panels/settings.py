@@ -49,7 +49,11 @@ LABELS: dict[str, Label] = {
     "condition1": Label("C1 watches", "", "position (paper) · tracking: Δ(Pc − Pd)"),
     "grace": Label("grace after a commanded change", "s", "0 = off (paper)", 0.01),
     "grace_jerk": Label("commanded change", "rad/s²", "jump of commanded acceleration", 0.5),
-    "grace_trigger": Label("also a commanded change", "", "jerk only · jerk+start: from rest"),
+    "grace_trigger": Label(
+        "grace starts on",
+        "",
+        "jerk: a commanded acceleration jump · jerk+start: or a start from rest",
+    ),
     "grace_scale": Label("thresholds in a grace", "×", "every joint, while any is in grace", 0.1),
     "mode": Label("detection mode", "", "conditions (paper) · residual · either · both"),
     "residual_gain": Label("residual observer gain K", "1/s", "bandwidth", 1),
