@@ -276,10 +276,7 @@ class Detector:
         if k < m:
             arrays = empty_arrays(shape)
             arrays["fault"] = ~np.isfinite(cur).all(axis=0)
-            if res is not None:
-                arrays["residual"], arrays["residual_flag"] = res[0], res[1]
-                arrays["residual_limit"] = res[3]
-                arrays["fault"] |= res[2]
+            _with_residual(arrays, res, cfg.mode, False)
             self._push(cur)
             return StepOutput(ready=False, joint_ids=self._ids, **arrays)
         phase = 0 if cfg.update == "sliding" else k % m

@@ -213,11 +213,11 @@ class JointPlots:
         """Chart `k`'s unit: the one it shows while `magnitude` reads within `KEEP_UNIT`
         in it (or is 0: nothing to show), else `pick_unit`'s."""
         current = self._units[k]
-        for label, factor, _ in UNITS[quantity]:
-            if label == current and (
-                magnitude == 0 or KEEP_UNIT[0] <= magnitude * factor < KEEP_UNIT[1]
-            ):
-                return label, factor
+        factor = {label: f for label, f, _ in UNITS[quantity]}.get(current or "")
+        if factor is not None and (
+            magnitude == 0 or KEEP_UNIT[0] <= magnitude * factor < KEEP_UNIT[1]
+        ):
+            return current or "", factor
         return pick_unit(quantity, magnitude)
 
     @property
