@@ -115,13 +115,17 @@ def residual_config(threshold, mounted: bool = True) -> DetectorConfig:
     )
 
 
+#: The adaptive limit's guard, s: 5 cycles, 4 time constants of the shipped observer
+#: (K = 100 1/s), over which the residual of an impact's load rises (docs/detector.md).
+ADAPTIVE_GUARD = 0.04
 #: The adaptive residual limit, fixed beforehand (nothing fitted): 3 × the largest |r| of
-#: the last 0.5 s, never below calibrate's floor of 0.1 N·m, static for the command-aware
-#: conditions' grace (0.15 s) after a commanded change.
+#: the 0.5 s before the guard, never below calibrate's floor of 0.1 N·m, static for the
+#: command-aware conditions' grace (0.15 s) after a commanded change.
 ADAPTIVE = {
     "residual_adaptive": 3.0,
     "residual_adaptive_window": 0.5,
     "residual_adaptive_floor": RESIDUAL_FLOOR,
+    "residual_adaptive_guard": ADAPTIVE_GUARD,
     "grace": COMMAND_AWARE_ALL.grace,
     "grace_jerk": COMMAND_AWARE_ALL.grace_jerk,
     "grace_trigger": COMMAND_AWARE_ALL.grace_trigger,
@@ -141,6 +145,11 @@ def _res(mode: str, conditions: bool = False, adaptive: bool = False) -> Build:
         )
 
     return build
+
+
+def _unguarded(fitted: Fitted) -> DetectorConfig | None:
+    cfg = _res("either", True, adaptive=True)(fitted)
+    return None if cfg is None else cfg.replace(residual_adaptive_guard=0.0)
 
 
 def _torque_level(level: float) -> Build:
@@ -179,7 +188,8 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("either", "command-aware OR residual", _res("either", True), residual=True),
     Setting(
         "residual-adaptive",
-        "residual, limit lowered to 3 × its last 0.5 s (floor 0.1 N·m) outside a grace",
+        "residual, limit lowered to 3 × its 0.5 s before a 40 ms guard (floor 0.1 N·m) "
+        "outside a grace",
         _res("residual", adaptive=True),
         residual=True,
     ),
@@ -187,6 +197,12 @@ SETTINGS: tuple[Setting, ...] = (
         "either-adaptive",
         "command-aware OR residual-adaptive",
         _res("either", True, adaptive=True),
+        residual=True,
+    ),
+    Setting(
+        "either-adaptive-g0",
+        "either-adaptive without the guard (P up to the cycle before)",
+        _unguarded,
         residual=True,
     ),
     Setting(

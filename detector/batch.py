@@ -165,7 +165,8 @@ def _residual(
             own = grace_series(q_des, cfg)[0]
         grace = None if own is None else np.asarray(own.any(axis=1))
         c, floor = cfg.residual_adaptive, cfg.residual_adaptive_floor
-        limit = residual_limit(static, recent_peak(r, cycles), grace, c, floor)
+        peak = recent_peak(r, cycles, cfg.adaptive_guard_cycles)
+        limit = residual_limit(static, peak, grace, c, floor)
     else:
         limit = static
     flag = residual_flags(r, valid, limit)

@@ -47,6 +47,8 @@ MAX_RESIDUAL_MEDIAN = 9
 #: Upper bounds of the adaptive residual limit: its factor, its history (s; a step takes
 #: the largest of window/dt values per joint) and its floor (N·m).
 MAX_ADAPTIVE, MAX_ADAPTIVE_WINDOW, MAX_ADAPTIVE_FLOOR = 100.0, 2.0, 1e4
+#: Upper bound on the adaptive limit's guard, s: longer than any impact's load.
+MAX_ADAPTIVE_GUARD = 0.1
 #: Lower bound on its history, s: over a few samples P is the noise itself, and c·P flags
 #: noise (at rest: about one event a second at 0.05 s, quiet from 0.25 s on).
 MIN_ADAPTIVE_WINDOW = 0.25
@@ -143,6 +145,9 @@ class DetectorConfig:
             quiet flags a smaller rise than the worst calibrated motion allows.
         residual_adaptive_window: s of residual history behind P (0.25 to 2 s).
         residual_adaptive_floor: N·m: the adaptive limit never goes below this.
+        residual_adaptive_guard: s (0 to 0.1) of the newest residual left out of P: an
+            impact's own rise cannot lift the limit it is tested against (the guard cells
+            of a CFAR detector); 0 = P ends with the cycle before.
     """
 
     dt: float = 0.008
@@ -176,6 +181,7 @@ class DetectorConfig:
     residual_adaptive: float = 0.0
     residual_adaptive_window: float = 0.5
     residual_adaptive_floor: float = 0.1
+    residual_adaptive_guard: float = 0.0
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -308,6 +314,12 @@ class DetectorConfig:
                 f"residual_adaptive_floor must be at most {MAX_ADAPTIVE_FLOOR:g} N·m, got {f!r}"
             )
         set_(self, "residual_adaptive_floor", f)
+        g = _nonneg_float("residual_adaptive_guard", self.residual_adaptive_guard)
+        if g > MAX_ADAPTIVE_GUARD:
+            raise ValueError(
+                f"residual_adaptive_guard must be from 0 to {MAX_ADAPTIVE_GUARD:g} s, got {g!r}"
+            )
+        set_(self, "residual_adaptive_guard", g)
 
     @property
     def adaptive_cycles(self) -> int:
@@ -315,6 +327,11 @@ class DetectorConfig:
         if self.residual_adaptive == 0:
             return 0
         return max(1, round(self.residual_adaptive_window / self.dt))
+
+    @property
+    def adaptive_guard_cycles(self) -> int:
+        """Newest cycles of residual left out of the adaptive limit's peak (0: none)."""
+        return round(self.residual_adaptive_guard / self.dt)
 
     @property
     def uses_residual(self) -> bool:

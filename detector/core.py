@@ -132,10 +132,12 @@ class Detector:
         self._thr = check_threshold(cfg.residual_threshold, self._n)
         servo = servo_settings(cfg, self._n)
         cycles = cfg.adaptive_cycles if cfg.uses_residual else 0
+        guard = cfg.adaptive_guard_cycles
         if not cycles:
             self._peak = None
-        elif self._peak is None or self._peak.cycles != cycles:
-            self._peak = RecentPeak(self._n, cycles)  # P from the next `cycles` outputs on
+        elif self._peak is None or (self._peak.cycles, self._peak.guard) != (cycles, guard):
+            # P from the next `cycles + guard` outputs on
+            self._peak = RecentPeak(self._n, cycles, guard)
         if not cfg.uses_residual:
             self._obs = None
         elif self._obs is None or self._obs.median != cfg.residual_median:

@@ -31,7 +31,8 @@ from its previous reading.
 A joint's flag: `|r_k| > L_j,k`, its limit `L = margin · threshold_j` (N·m, per joint,
 fitted on contact-free runs by `jointguard calibrate`). The adaptive limit (option, factor
 `c = residual_adaptive > 0`): with `P_j,k` the largest `|r_j|` of the `W` outputs before
-cycle `k` (`W` = `residual_adaptive_window` / dt; none before `W` outputs exist),
+cycle `k − G` (`W` = `residual_adaptive_window` / dt, `G` = `residual_adaptive_guard` / dt;
+none before `W + G` outputs exist),
 `L_j,k = min(margin · threshold_j, max(floor, c · P_j,k))` unless some joint is in a
 grace at `k` (a commanded change, `detector.command`), where `L` stays static. The static
 threshold is set by the worst calibrated motion; a joint whose residual has stayed low
@@ -261,32 +262,41 @@ def residual_flags(r: np.ndarray, valid: np.ndarray, limit: np.ndarray) -> np.nd
 
 
 class RecentPeak:
-    """Streaming `P`: the largest |r| of each joint over the last `cycles` outputs."""
+    """Streaming `P`: the largest |r| of each joint over `cycles` outputs, leaving out the
+    newest `guard` of them."""
 
-    def __init__(self, n: int, cycles: int) -> None:
-        self.cycles = int(cycles)
-        self._buf = np.zeros((self.cycles, int(n)))
+    def __init__(self, n: int, cycles: int, guard: int = 0) -> None:
+        self.cycles, self.guard = int(cycles), int(guard)
+        self._buf = np.zeros((self.cycles + self.guard, int(n)))
         self._i = 0
         self._count = 0
 
     def peak(self) -> np.ndarray | None:
-        """`(n,)` N·m, or None while fewer than `cycles` outputs were pushed."""
-        return self._buf.max(axis=0) if self._count >= self.cycles else None
+        """`(n,)` N·m, or None while fewer than `cycles + guard` outputs were pushed."""
+        if self._count < len(self._buf):
+            return None
+        if not self.guard:
+            return self._buf.max(axis=0)
+        # The oldest `cycles` rows of the ring: from the next write on.
+        rows = (self._i + np.arange(self.cycles)) % len(self._buf)
+        return self._buf[rows].max(axis=0)
 
     def push(self, r: np.ndarray) -> None:
         self._buf[self._i] = np.abs(r)
-        self._i = (self._i + 1) % self.cycles
+        self._i = (self._i + 1) % len(self._buf)
         self._count += 1
 
 
-def recent_peak(r: np.ndarray, cycles: int) -> np.ndarray:
-    """`(T, n)`: `P` of every cycle of a run (`RecentPeak.peak` before each push), NaN for
-    the first `cycles` cycles."""
+def recent_peak(r: np.ndarray, cycles: int, guard: int = 0) -> np.ndarray:
+    """`(T, n)`: `P` of every cycle of a run (`RecentPeak.peak` before each push): the
+    largest |r| over cycles `k − guard − cycles .. k − guard − 1`; NaN for the first
+    `cycles + guard` cycles."""
     out = np.full(r.shape, np.nan)
-    if len(r) > cycles:
-        # The running max over [k − cycles + 1, k], shifted by one: cycles before k only.
+    lag = cycles + guard
+    if len(r) > lag:
+        # The running max over [j − cycles + 1, j], served to k = j + guard + 1.
         run = maximum_filter1d(np.abs(r), size=cycles, axis=0, origin=(cycles - 1) // 2)
-        out[cycles:] = run[cycles - 1 : -1]
+        out[lag:] = run[cycles - 1 : len(r) - guard - 1]
     return out
 
 

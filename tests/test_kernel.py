@@ -110,8 +110,9 @@ def test_kernel_equals_numpy_on_random_series(sig, cfg):
     seed=st.integers(0, 2**16),
     adaptive=st.sampled_from([0.0, 1.0, 3.0]),
     history=st.integers(32, 40),
+    guard=st.integers(0, 12),
 )
-def test_kernel_equals_numpy_in_the_residual_modes(sig, cfg, mode, seed, adaptive, history):
+def test_kernel_equals_numpy_in_the_residual_modes(sig, cfg, mode, seed, adaptive, history, guard):
     t, n = sig[0].shape
     rng = np.random.default_rng(seed)
     momentum = rng.normal(0, 0.05, (t, n)).cumsum(axis=0)
@@ -123,6 +124,7 @@ def test_kernel_equals_numpy_in_the_residual_modes(sig, cfg, mode, seed, adaptiv
         residual_adaptive=adaptive,
         residual_adaptive_window=history * cfg.dt,
         residual_adaptive_floor=0.05,
+        residual_adaptive_guard=guard * cfg.dt,
     )
     with kernel("numpy"):
         ref = detect(*sig, cfg, momentum=momentum, beta=beta)

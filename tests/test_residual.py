@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from detector import Detector, DetectorConfig, detect
-from detector.residual import ResidualObserver, residual_series
+from detector.residual import RecentPeak, ResidualObserver, recent_peak, residual_series
 
 DT = 0.008
 
@@ -353,8 +353,8 @@ def test_adaptive_limit_stays_static_in_a_grace():
 
 
 @pytest.mark.parametrize("kernel_choice", ["numpy", "auto"])
-@pytest.mark.parametrize("grace", [0.0, 0.1])
-def test_adaptive_streaming_equals_batch_bit_for_bit(kernel_choice, grace):
+@pytest.mark.parametrize("grace, guard", [(0.0, 0.0), (0.1, 0.0), (0.1, 0.024)])
+def test_adaptive_streaming_equals_batch_bit_for_bit(kernel_choice, grace, guard):
     from detector import _kernel
 
     before = _kernel.name()
@@ -367,7 +367,12 @@ def test_adaptive_streaming_equals_batch_bit_for_bit(kernel_choice, grace):
         q_des[230:, 0] -= 2e-3
         glitch = np.where(np.arange(300) % 37 == 5, 3.0, 0.0)[:, None]
         sig = (sig[0], sig[1], sig[2] + glitch, q_des)
-        cfg = ADAPT.replace(grace=grace, residual_adaptive=2.0, residual_adaptive_floor=0.05)
+        cfg = ADAPT.replace(
+            grace=grace,
+            residual_adaptive=2.0,
+            residual_adaptive_floor=0.05,
+            residual_adaptive_guard=guard,
+        )
         series = detect(*sig, cfg, momentum=p, beta=beta)
         det = Detector(cfg, n_joints=3)
         outs = [det.step(*(s[k] for s in sig), momentum=p[k], beta=beta[k]) for k in range(300)]
@@ -380,6 +385,48 @@ def test_adaptive_streaming_equals_batch_bit_for_bit(kernel_choice, grace):
         assert series.residual_flag.sum() > static.residual_flag.sum()
     finally:
         _kernel.use(before)
+
+
+def _rising(n_cycles=300, t_on=200, factor=2.0, top=2.0):
+    """`(sig, p, beta)` of 3 joints whose residual is quiet (~0.01 N·m), then on joint 0
+    rises `factor`-fold each cycle from 0.02 N·m at `t_on` up to `top` N·m (gain 6000: the
+    residual is the external torque of the cycle)."""
+    sig, p, beta = _quiet_then_push(n_cycles, t_on=t_on, ext=(0.0, 0.0, 0.0))
+    ext = np.zeros(n_cycles)
+    ext[t_on:] = np.minimum(0.02 * factor ** np.arange(n_cycles - t_on), top)
+    p = p + np.cumsum(ext * DT)[:, None] * [1.0, 0.0, 0.0]
+    return sig, p, beta
+
+
+def test_recent_peak_leaves_out_the_guard():
+    r = np.arange(1.0, 21.0)[:, None] * [1.0, -1.0]  # |r| = 1 .. 20, cycles 0 .. 19
+    np.testing.assert_array_equal(recent_peak(r, 4)[4:, 0], np.arange(4.0, 20.0))
+    guarded = recent_peak(r, 4, guard=3)
+    assert np.isnan(guarded[:7]).all()
+    np.testing.assert_array_equal(guarded[7:], np.arange(4.0, 17.0)[:, None] * [1, 1])
+    stream = RecentPeak(2, 4, guard=3)
+    for k in range(20):
+        got = stream.peak()
+        if k < 7:
+            assert got is None
+        else:
+            np.testing.assert_array_equal(got, guarded[k])
+        stream.push(r[k])
+
+
+def test_adaptive_guard_keeps_a_rising_impact_from_lifting_its_own_limit():
+    # A load doubling each cycle: without a guard each cycle's limit is 3 × the one before,
+    # so it never flags below the static threshold (5 N·m); with a guard of 3 cycles the
+    # limit is still the quiet residual's when the load passes 3 × it.
+    sig, p, beta = _rising()
+    cfg = ADAPT.replace(residual_median=1, residual_gain=6000.0)
+    plain = detect(*sig, cfg, momentum=p, beta=beta)
+    guarded = detect(*sig, cfg.replace(residual_adaptive_guard=3 * DT), momentum=p, beta=beta)
+    assert not plain.residual_flag.any()
+    first = _first_flag(guarded)
+    assert first is not None and 200 <= first <= 204
+    assert not guarded.residual_flag[:, 1:].any()
+    assert guarded.residual_limit[first, 0] < 0.2 < plain.residual_limit[first, 0]
 
 
 def test_adaptive_history_restarts_when_its_length_changes():
@@ -409,6 +456,8 @@ def test_adaptive_history_restarts_when_its_length_changes():
         ({"residual_adaptive": 100.0001}, "got 100.0001"),  # the value as given, not rounded
         ({"residual_adaptive_floor": 0.0}, "residual_adaptive_floor must be > 0"),
         ({"residual_adaptive_floor": 1e9}, "residual_adaptive_floor must be at most"),
+        ({"residual_adaptive_guard": -0.01}, "residual_adaptive_guard must be >= 0"),
+        ({"residual_adaptive_guard": 0.2}, "residual_adaptive_guard must be from 0 to 0.1 s"),
     ],
 )
 def test_adaptive_options_are_validated(kw, needle):

@@ -64,6 +64,9 @@ LABELS: dict[str, Label] = {
     ),
     "residual_adaptive_window": Label("adaptive limit history", "s", "recent = this long", 0.1),
     "residual_adaptive_floor": Label("adaptive limit floor", "N·m", "lowest limit", 0.05),
+    "residual_adaptive_guard": Label(
+        "adaptive limit guard", "s", "newest residual left out of 'recent'", 0.008
+    ),
     "policy": Label("reaction policy", "", "monitor · hold the hit chain · stop everything"),
     "hold_time": Label("hold time", "s", "a chain holds this long after its last flag", 0.1),
 }
