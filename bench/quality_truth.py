@@ -26,6 +26,7 @@ import numpy as np
 from detector.scoring import HitTruth
 from sim import HitForce, HitRecord, robot
 from sim.config import SimConfig
+from sim.dynamics import contact_jacobian_torque
 
 #: A joint feels a force when |Jᵀ F| exceeds this many standard deviations of its reading.
 K_SIGMA = 3.0
@@ -56,8 +57,7 @@ class Observer:
         m, d, jp, jr = self.m, self.d, self._jp, self._jr
         f = np.asarray(force, dtype=float)
         x = np.asarray(point, dtype=float)
-        mujoco.mj_jac(m, d, jp, jr, x, m.body(link).id)
-        tau = jp[:, self.dofs].T @ f
+        tau = contact_jacobian_torque(m, d, link, x, f)
         if not self.cfg.mounted:
             p = d.xpos[self.pelvis].copy()
             moment = np.cross(x - p, f)

@@ -199,6 +199,7 @@ def decode_fields(payload: bytes, kinds: Sequence[FieldKind]) -> list[object]:
 class _Layout:
     size: int
     fields: list[tuple[int, int]]  # (offset in the body after the 4-byte header, count)
+    end: int  # offset in the body after the last field read
 
 
 def _layout(payload: bytes, kinds: Sequence[FieldKind]) -> _Layout:
@@ -211,14 +212,15 @@ def _layout(payload: bytes, kinds: Sequence[FieldKind]) -> _Layout:
             r.boolean()
         else:
             fields.append(r.array(kind))
-    return _Layout(len(payload), fields)
+    return _Layout(len(payload), fields, r.off)
 
 
 def decode_many(
     payloads: Sequence[bytes], kinds: Sequence[FieldKind]
 ) -> tuple[np.ndarray, list[object]]:
     """A whole topic: `(stamps_ns (T,), [field...])`, numeric fields stacked to `(T, n)`
-    (scalars `(T,)`), `string[]` fields as the first message's list.
+    (scalars `(T,)`), `string[]` fields as the first message's list. `kinds` may be the
+    first fields of the messages only (those of an older schema): the rest is not read.
 
     Raises `CdrError` when a message does not decode or the arrays' lengths differ
     between messages.
@@ -240,6 +242,7 @@ def decode_many(
         # the stamp and the numbers must equal the first message's bytes.
         const = np.ones(lay.size - 4, dtype=bool)
         const[:8] = False
+        const[lay.end :] = False  # fields after the ones asked for (a newer schema's) vary
         for (off, n), kind in zip(lay.fields, kinds):
             if kind == "bool":
                 const[off] = False

@@ -145,6 +145,9 @@ class McapEncoder:
             d.array(cond[:, k], "bool[]")
         d.array(collision, "bool[]").array(fault, "bool[]").array(planned, "bool[]")
         d.array(out.filtered_torque, "float64[]").array(out.excess_torque, "float64[]")
+        d.array(out.residual, "float64[]")
+        d.array(np.asarray(out.residual_flag, dtype=bool), "bool[]")
+        d.array(out.residual_limit, "float64[]")
         self._add(S.TOPIC_DETECTOR, t_ns, d.tobytes(), pub)
         self._write_3d(c, t_ns, collision, planned, fault)
         self._n += 1

@@ -110,7 +110,10 @@ bool[] collision
 bool[] fault
 bool[] planned
 float64[] filtered_torque
-float64[] excess_torque""",
+float64[] excess_torque
+float64[] residual
+bool[] residual_flag
+float64[] residual_limit""",
     *_NESTED,
 )
 

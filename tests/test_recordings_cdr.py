@@ -67,6 +67,7 @@ def test_detector_state_is_byte_identical(n):
     floats6 = [rng.normal(size=n) for _ in range(6)]
     bools6 = [rng.random(n) < 0.5 for _ in range(6)]
     extra = [rng.normal(size=n), rng.normal(size=n)]
+    residual = [rng.normal(size=n), rng.random(n) < 0.5, rng.random(n)]
     w = CdrWriter().stamp(123_456_789_012).boolean(True).boolean(False).strings(names)
     w.array(ids, "int32[]")
     for a in floats6:
@@ -75,6 +76,8 @@ def test_detector_state_is_byte_identical(n):
         w.array(b, "bool[]")
     for a in extra:
         w.array(a, "float64[]")
+    w.array(residual[0], "float64[]").array(residual[1], "bool[]")
+    w.array(residual[2], "float64[]")
     keys = ["position_change", "tracking_error", "torque_slope", "mam", "dp_max", "s_max"]
     bkeys = ["position_condition", "tracking_condition", "torque_condition", "collision",
              "fault", "planned"]  # fmt: skip
@@ -82,8 +85,27 @@ def test_detector_state_is_byte_identical(n):
            "name": list(names), "id": ids.tolist(),
            **{k: a.tolist() for k, a in zip(keys, floats6)},
            **{k: b.tolist() for k, b in zip(bkeys, bools6)},
-           "filtered_torque": extra[0].tolist(), "excess_torque": extra[1].tolist()}  # fmt: skip
+           "filtered_torque": extra[0].tolist(), "excess_torque": extra[1].tolist(),
+           "residual": residual[0].tolist(), "residual_flag": residual[1].tolist(),
+           "residual_limit": residual[2].tolist()}  # fmt: skip
     assert w.tobytes() == DET_ENC(msg)
+
+
+def test_bulk_decoding_reads_the_first_fields_of_a_longer_message():
+    # An older schema's reader (our flags, field 2) of messages that carry more fields
+    # after them, varying from message to message: the fields asked for, exactly.
+    rows = np.random.default_rng(1).normal(size=(4, 2, 3))
+    payloads = [
+        CdrWriter().stamp(k).strings(("a", "b", "c")).array(r[0], "float64[]")
+        .array(r[1], "float64[]").tobytes()
+        for k, r in enumerate(rows)
+    ]  # fmt: skip
+    ns, (names, first) = decode_many(payloads, ["string[]", "float64[]"])
+    assert ns.tolist() == [0, 1, 2, 3] and names == ["a", "b", "c"]
+    np.testing.assert_array_equal(first, rows[:, 0])
+    _, (_, again, second) = decode_many(payloads, ["string[]", *["float64[]"] * 2])
+    np.testing.assert_array_equal(again, rows[:, 0])
+    np.testing.assert_array_equal(second, rows[:, 1])
 
 
 def test_qpos_is_byte_identical_and_bulk_decodes():

@@ -122,7 +122,13 @@ def test_every_ros2_message_decodes_with_mcap_ros2(recorded):
         np.testing.assert_array_equal(d.fault, o.fault)
         np.testing.assert_array_equal(d.planned, c.planned)
         np.testing.assert_array_equal(d.filtered_torque, o.filtered_torque)
+        np.testing.assert_array_equal(d.residual, o.residual)
+        np.testing.assert_array_equal(d.residual_flag, o.residual_flag)
+        np.testing.assert_array_equal(d.residual_limit, o.residual_limit)
     assert any(any(det_dec(m.data).collision) for _, _, m in det), "the hit raised no flag"
+    # The default (simulator) setting runs the residual: it is recorded, limit and all.
+    assert any(any(det_dec(m.data).residual_flag) for _, _, m in det)
+    assert all(min(det_dec(m.data).residual_limit) > 0 for _, _, m in det[-10:])
 
 
 def test_json_topics_metadata_and_model(recorded):

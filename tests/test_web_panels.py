@@ -241,6 +241,21 @@ def test_decimal_settings_keep_their_decimals_in_the_panel(viser_server):
     assert panel.settings["residual_adaptive_floor"].read() == 0.25
 
 
+def test_a_zero_outlier_limit_is_warned_of_beside_its_input(viser_server):
+    from detector import DetectorConfig
+    from web.panels.settings import SettingsPanel
+
+    cfg = DetectorConfig().to_dict()
+    panel = SettingsPanel(viser_server.gui, None, None, cfg, disabled=True)  # type: ignore[arg-type]
+    panel.sync(cfg, force=True)
+    warn = panel._warn["n_sigmas"]
+    assert not warn.visible
+    panel.sync(DetectorConfig(n_sigmas=0.0).to_dict(), force=True)
+    assert warn.visible and "every torque sample" in warn.content
+    panel.sync(cfg, force=True)
+    assert not warn.visible
+
+
 def test_the_plots_follow_the_hit_links_joint_of_a_chain_flagged_at_once(viser_server):
     from web.config import ViewerConfig
     from web.shared import SharedPanels

@@ -74,6 +74,8 @@ LABELS: dict[str, Label] = {
 WARNINGS: dict[tuple[str, str], str] = {
     ("fusion", "any"): "⚠ any one condition flags: the whole robot flags at rest (noise).",
     ("mode", "residual"): "⚠ the paper's conditions are ignored in this mode.",
+    ("n_sigmas", "0.0"): "⚠ 0: every torque sample off its local median is an outlier "
+    "(the filter replaces nearly all of them).",
 }
 REACTION_TYPES: dict[str, Any] = {"hold_time": float}
 
@@ -198,6 +200,8 @@ class SettingsPanel:
             # viser keeps the initial value's type: an int 0 would round every later value.
             num = gui.add_number(text, 0 if kind == "int" else 0.0, step=step, hint=hint)
             num.on_update(lambda ev: self._changed(ev, key))
+            if any(k == key for k, _ in WARNINGS):
+                self._warn[key] = gui.add_html("", visible=False)
             conv = (lambda v: int(v) if float(v).is_integer() else v) if kind == "int" else float
             self.settings[key] = _Setting(
                 key, [num], lambda v: setattr(num, "value", v), lambda: conv(num.value)
