@@ -237,7 +237,14 @@ def write_report(res: Results, args) -> Path:
         "all the time (`paper-any`) shows about one endless false alarm per run.",
         "",
         f"Winner: **{res.winner}** — {BY_NAME[res.winner].description}. "
-        f"{win.false_alarms} false alarms in {win.clear_minutes:.0f} contact-free minutes.",
+        f"{win.false_alarms} false alarms in {win.clear_minutes:.0f} contact-free minutes; "
+        "observable hits detected: "
+        + ", ".join(
+            f"{k} {win.detected.get(k, 0)} of {win.counts[k]}"
+            for k in INTENSITY_ORDER
+            if win.counts.get(k)
+        )
+        + " (the table rounds: a target is met only by the counts).",
         "",
         "![false alarms against recall](quality-fa-recall.png)",
         "",
