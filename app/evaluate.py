@@ -204,7 +204,7 @@ def _events(rec: Any, series: Any, options: Mapping[str, Any]) -> list[dict[str,
     from detector import EventConfig, EventTracker
 
     tracker = EventTracker(EventConfig(**options), joint_ids=rec.joint_ids)
-    t, flags, cond = rec.t, series.collision, series.conditions
+    t, flags, cond, res = rec.t, series.collision, series.conditions, series.residual_flag
     none = np.zeros(flags.shape[1], dtype=bool)
     # Only the cycles that flag, and the quiet cycle that closes an open event, change
     # anything: the tracker sees exactly those, at the times the step loop would.
@@ -214,9 +214,9 @@ def _events(rec: Any, series: Any, options: Mapping[str, Any]) -> list[dict[str,
         if ev is not None:
             j = max(_closing_cycle(t, ev.t_last, tracker.cfg.quiet), last + 1)
             if j < k:
-                tracker.update(float(t[j]), none, cond[j])
+                tracker.update(float(t[j]), none, cond[j], res[j])
         if k < len(t):
-            tracker.update(float(t[k]), flags[k], cond[k])
+            tracker.update(float(t[k]), flags[k], cond[k], res[k])
             last = k
     names = {j.id: j.name for j in rec.joints}
     out = []
@@ -232,6 +232,7 @@ def _events(rec: Any, series: Any, options: Mapping[str, Any]) -> list[dict[str,
 class _Flags:
     collision: np.ndarray  # (T, n) bool
     conditions: np.ndarray  # (T, n, 3) bool
+    residual_flag: np.ndarray  # (T, n) bool
 
 
 def _detect(rec: Any, cfg: Any, terms: tuple[np.ndarray, np.ndarray] | None = None) -> _Flags:
@@ -266,6 +267,7 @@ def _detect(rec: Any, cfg: Any, terms: tuple[np.ndarray, np.ndarray] | None = No
     return _Flags(
         np.concatenate([p.collision for p in parts]),
         np.concatenate([p.conditions for p in parts]),
+        np.concatenate([p.residual_flag for p in parts]),
     )
 
 

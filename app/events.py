@@ -44,9 +44,15 @@ class EventLog:
     def any_open(self) -> bool:
         return bool(self._open)
 
-    def update(self, t: float, collision: np.ndarray, conditions: np.ndarray) -> bool:
+    def update(
+        self,
+        t: float,
+        collision: np.ndarray,
+        conditions: np.ndarray,
+        residual: np.ndarray | None = None,
+    ) -> bool:
         """Feed one cycle; True when an event opened or closed."""
-        changes = self._tracker.update(t, collision, conditions)
+        changes = self._tracker.update(t, collision, conditions, residual)
         for ev in changes:
             if ev.t_end is None:
                 self._open[ev.event_id] = ev

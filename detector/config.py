@@ -58,6 +58,12 @@ INT_RANGES: dict[str, tuple[int, int]] = {
     "hampel_window": (1, MAX_HAMPEL_WINDOW),
     "residual_median": (1, MAX_RESIDUAL_MEDIAN),
 }
+#: The range (inclusive) of the decimal settings bounded by constants alone: what
+#: validation and the API's schema both bound.
+FLOAT_RANGES: dict[str, tuple[float, float]] = {
+    "residual_adaptive_window": (MIN_ADAPTIVE_WINDOW, MAX_ADAPTIVE_WINDOW),
+    "residual_adaptive_guard": (0.0, MAX_ADAPTIVE_GUARD),
+}
 #: Upper bound on window × hampel_window (samples sorted per joint at a block recompute).
 MAX_WINDOW_WORK = 1000
 #: Upper bounds on `scale` and on `floor` per condition (C1 rad per cycle, C2 rad, C3
@@ -147,7 +153,8 @@ class DetectorConfig:
         residual_adaptive_floor: N·m: the adaptive limit never goes below this.
         residual_adaptive_guard: s (0 to 0.1) of the newest residual left out of P: an
             impact's own rise cannot lift the limit it is tested against (the guard cells
-            of a CFAR detector); 0 = P ends with the cycle before.
+            of a CFAR detector); 0 = P ends with the cycle before. Taken in whole cycles:
+            to the nearest (halves up), at least one when > 0.
     """
 
     dt: float = 0.008
@@ -301,25 +308,14 @@ class DetectorConfig:
                 f"residual_adaptive must be 0 (off) or from 1 to {MAX_ADAPTIVE:g}, got {c!r}"
             )
         set_(self, "residual_adaptive", c)
-        w = _positive_float("residual_adaptive_window", self.residual_adaptive_window)
-        if not MIN_ADAPTIVE_WINDOW <= w <= MAX_ADAPTIVE_WINDOW:
-            raise ValueError(
-                f"residual_adaptive_window must be from {MIN_ADAPTIVE_WINDOW:g} to "
-                f"{MAX_ADAPTIVE_WINDOW:g} s, got {w!r}"
-            )
-        set_(self, "residual_adaptive_window", w)
+        set_(self, "residual_adaptive_window", _in_range("residual_adaptive_window", self))
         f = _positive_float("residual_adaptive_floor", self.residual_adaptive_floor)
         if f > MAX_ADAPTIVE_FLOOR:
             raise ValueError(
                 f"residual_adaptive_floor must be at most {MAX_ADAPTIVE_FLOOR:g} N·m, got {f!r}"
             )
         set_(self, "residual_adaptive_floor", f)
-        g = _nonneg_float("residual_adaptive_guard", self.residual_adaptive_guard)
-        if g > MAX_ADAPTIVE_GUARD:
-            raise ValueError(
-                f"residual_adaptive_guard must be from 0 to {MAX_ADAPTIVE_GUARD:g} s, got {g!r}"
-            )
-        set_(self, "residual_adaptive_guard", g)
+        set_(self, "residual_adaptive_guard", _in_range("residual_adaptive_guard", self))
 
     @property
     def adaptive_cycles(self) -> int:
@@ -330,8 +326,10 @@ class DetectorConfig:
 
     @property
     def adaptive_guard_cycles(self) -> int:
-        """Newest cycles of residual left out of the adaptive limit's peak (0: none)."""
-        return round(self.residual_adaptive_guard / self.dt)
+        """Newest cycles of residual left out of the adaptive limit's peak: the guard in
+        whole cycles, to the nearest (halves up), at least 1 when the guard is on; 0: off."""
+        g = self.residual_adaptive_guard
+        return 0 if g == 0 else max(1, math.floor(g / self.dt + 0.5))
 
     @property
     def uses_residual(self) -> bool:
@@ -398,6 +396,15 @@ def _int(name: str, value: Any) -> int:
     if isinstance(value, bool) or not _float(name, value).is_integer():
         raise ValueError(f"{name} must be a whole number, got {_r(value)}")
     return int(value)
+
+
+def _in_range(name: str, cfg: DetectorConfig) -> float:
+    """Field `name` of `cfg` (seconds) as a float within its `FLOAT_RANGES` entry."""
+    v = _float(name, getattr(cfg, name))
+    lo, hi = FLOAT_RANGES[name]
+    if not lo <= v <= hi:
+        raise ValueError(f"{name} must be from {lo:g} to {hi:g} s, got {v!r}")
+    return v
 
 
 def _float(name: str, value: Any) -> float:

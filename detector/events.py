@@ -60,18 +60,21 @@ class PlannedContact:
 
 @dataclass
 class EventJoint:
-    """A joint of an event: when it was first flagged and why."""
+    """A joint of an event: when it was first flagged and why (`conditions`: the paper's
+    three at that cycle; `residual`: the momentum residual's flag then)."""
 
     id: int
     t_first: float
     conditions: tuple[bool, bool, bool]
     planned: bool
+    residual: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "id": self.id,
             "t_first": self.t_first,
             "conditions": list(self.conditions),
+            "residual": self.residual,
             "planned": self.planned,
         }
 
@@ -171,9 +174,14 @@ class EventTracker:
         return mask
 
     def update(
-        self, t: float, collision: np.ndarray, conditions: np.ndarray
+        self,
+        t: float,
+        collision: np.ndarray,
+        conditions: np.ndarray,
+        residual: np.ndarray | None = None,
     ) -> list[CollisionEvent]:
-        """Feed one cycle at time `t` (s): `collision` (n,), `conditions` (n, 3).
+        """Feed one cycle at time `t` (s): `collision` (n,), `conditions` (n, 3), the
+        residual's flags `residual` (n,) (None: no residual).
 
         Returns the events that opened or closed in this cycle (usually none).
         """
@@ -202,7 +210,8 @@ class EventTracker:
                 jid = int(self._ids[col])
                 planned = any(c.covers(jid, t) for c in self._planned)
                 bits = tuple(bool(b) for b in conditions[col])
-                ev.joints.append(EventJoint(jid, t, bits, planned))  # type: ignore[arg-type]
+                by_r = residual is not None and bool(residual[col])
+                ev.joints.append(EventJoint(jid, t, bits, planned, by_r))  # type: ignore[arg-type]
         return changed
 
     def _prune(self, t: float) -> None:

@@ -133,6 +133,7 @@ _EVENT_JOINT = {
         "id": {"type": "integer"},
         "t_first": {"type": "number"},
         "conditions": {"type": "array", "items": {"type": "boolean"}},
+        "residual": {"type": "boolean"},
         "planned": {"type": "boolean"},
     },
     "required": ["id", "t_first"],

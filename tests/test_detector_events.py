@@ -46,9 +46,24 @@ def test_event_opens_collects_and_closes_after_quiet():
         "id": 13,
         "t_first": 0.04,
         "conditions": [True, False, True],
+        "residual": False,
         "planned": False,
     }
     assert d["open"] is False and d["hit_id"] is None
+
+
+def test_an_event_joint_says_whether_the_residual_flagged_it():
+    tr = EventTracker(EventConfig(quiet=0.1), IDS)
+    none = np.zeros((4, 3), dtype=bool)
+    # Joint 9 by the residual alone (no condition), then joint 11 by its conditions.
+    tr.update(0.0, np.array([True, False, False, False]), none, np.array([1, 0, 0, 0], bool))
+    cond = none.copy()
+    cond[1] = True
+    tr.update(0.008, np.array([True, True, False, False]), cond, np.zeros(4, bool))
+    first, second = tr.events[0].joints
+    assert (first.id, first.residual, first.conditions) == (9, True, (False, False, False))
+    assert (second.id, second.residual) == (11, False)
+    assert tr.events[0].to_dict()["joints"][0]["residual"] is True
 
 
 def test_a_second_impact_after_quiet_is_a_new_event():

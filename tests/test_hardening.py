@@ -116,17 +116,23 @@ def test_costly_or_coerced_settings_are_refused(api, body, field):
 
 
 @pytest.mark.parametrize(
-    ("field", "value", "limit"), [("window", 10**12, "250"), ("residual_median", 11, "9")]
+    ("field", "value", "limit"),
+    [
+        ("window", 10**12, "250"),
+        ("residual_median", 11, "9"),
+        ("residual_adaptive_guard", 0.2, "0.1"),
+        ("residual_adaptive_window", 5.0, "2"),
+    ],
 )
-def test_an_integer_out_of_range_is_told_its_settings_range(api, field, value, limit):
+def test_a_number_out_of_range_is_told_its_settings_range(api, field, value, limit):
     r = api.put("/api/config", json={field: value})
     assert r.status_code == 422, r.text
     (err,) = r.json()["detail"]
     assert err["loc"][-1] == field and limit in err["msg"], err  # not a parser's 2**31
     schema = api.get("/openapi.json").json()["components"]["schemas"]
     assert any(
-        s.get("properties", {}).get(field, {}).get("anyOf", [{}])[0].get("maximum") == int(limit)
-        or s.get("properties", {}).get(field, {}).get("maximum") == int(limit)
+        s.get("properties", {}).get(field, {}).get("anyOf", [{}])[0].get("maximum") == float(limit)
+        or s.get("properties", {}).get(field, {}).get("maximum") == float(limit)
         for s in schema.values()
     )
 

@@ -414,6 +414,13 @@ def test_recent_peak_leaves_out_the_guard():
         stream.push(r[k])
 
 
+@pytest.mark.parametrize(
+    "guard, cycles", [(0.0, 0), (0.004, 1), (0.012, 2), (0.02, 3), (0.04, 5), (0.1, 13)]
+)
+def test_the_guard_is_whole_cycles_to_the_nearest_and_at_least_one(guard, cycles):
+    assert DetectorConfig(residual_adaptive_guard=guard).adaptive_guard_cycles == cycles
+
+
 def test_adaptive_guard_keeps_a_rising_impact_from_lifting_its_own_limit():
     # A load doubling each cycle: without a guard each cycle's limit is 3 × the one before,
     # so it never flags below the static threshold (5 N·m); with a guard of 3 cycles the
@@ -456,7 +463,7 @@ def test_adaptive_history_restarts_when_its_length_changes():
         ({"residual_adaptive": 100.0001}, "got 100.0001"),  # the value as given, not rounded
         ({"residual_adaptive_floor": 0.0}, "residual_adaptive_floor must be > 0"),
         ({"residual_adaptive_floor": 1e9}, "residual_adaptive_floor must be at most"),
-        ({"residual_adaptive_guard": -0.01}, "residual_adaptive_guard must be >= 0"),
+        ({"residual_adaptive_guard": -0.01}, "residual_adaptive_guard must be from 0 to 0.1 s"),
         ({"residual_adaptive_guard": 0.2}, "residual_adaptive_guard must be from 0 to 0.1 s"),
     ],
 )

@@ -92,7 +92,8 @@ EVENTS = [
         "hit_id": 4,
         "joints": [
             {"id": 21, "t_first": 5.012, "conditions": [True, True, True], "planned": False},
-            {"id": 5, "t_first": 5.05, "conditions": [True, False, True], "planned": False},
+            {"id": 5, "t_first": 5.05, "conditions": [False, False, False], "residual": True,
+             "planned": False},
         ],
     },
     {
@@ -111,6 +112,9 @@ def test_event_rows_name_joints_times_conditions_and_the_hit():
     assert "r_arm_wr_p (ID 21) +8 ms" in hit_row and "r_arm_sh_p2 (ID 5) +46 ms" in hit_row
     assert "peak force 812 N" in hit_row and "hit #4 on r_arm_wr_p_link" in hit_row
     assert "98 ms" in hit_row and "<b>C3</b>" in hit_row  # duration, condition bits
+    # The shoulder was flagged by the residual alone: R beside its grey conditions.
+    shoulder = hit_row.split("r_arm_sh_p2 (ID 5)")[1].split("</span>")[:4]
+    assert "R</b>" in "".join(shoulder) and "R</b>" not in rows[2]
     assert "unplanned" in hit_row
     assert "false alarm" in rows[2] and "no hit matched" in rows[2]
     assert "planned" in rows[0] and "open" in rows[0] and "<i>(planned)</i>" in rows[0]
@@ -254,6 +258,8 @@ def test_a_zero_outlier_limit_is_warned_of_beside_its_input(viser_server):
     assert warn.visible and "every torque sample" in warn.content
     panel.sync(cfg, force=True)
     assert not warn.visible
+    panel.sync(DetectorConfig(n_sigmas=-0.0).to_dict(), force=True)  # JSON allows -0.0
+    assert warn.visible
 
 
 def test_the_plots_follow_the_hit_links_joint_of_a_chain_flagged_at_once(viser_server):

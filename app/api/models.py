@@ -20,7 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, create_model, model_validator
 from app.settings import Policy
 from app.validate import MAX_HOLD_TIME, MAX_PLANNED_DURATION, Preset, hit_spec
 from detector import DetectorConfig
-from detector.config import INT_RANGES
+from detector.config import FLOAT_RANGES, INT_RANGES
 from sim import HitMode, HitSpec, Intensity
 from sim.hitspec import MAX_HIT_IMPULSE, MAX_HIT_SPEED, MIN_HIT_IMPULSE, MIN_HIT_SPEED
 
@@ -63,8 +63,9 @@ class _Response(BaseModel):
 
 def _json_type(tp: Any, name: str = "") -> Any:
     """The JSON form of `DetectorConfig` field `name`'s type: tuples become bounded lists
-    (JSON has arrays; OpenAPI tools read lists), integers get their setting's range
-    (`detector.config.INT_RANGES`), the rest stays as it is."""
+    (JSON has arrays; OpenAPI tools read lists), integers and bounded decimals get their
+    setting's range (`detector.config.INT_RANGES`, `FLOAT_RANGES`), the rest stays as it
+    is."""
     origin = typing.get_origin(tp)
     if origin is tuple:
         args = typing.get_args(tp)
@@ -76,6 +77,9 @@ def _json_type(tp: Any, name: str = "") -> Any:
     if tp is int:
         lo, hi = INT_RANGES.get(name, (-MAX_INT, MAX_INT))
         return Annotated[int, Field(ge=lo, le=hi)]
+    if tp is float and name in FLOAT_RANGES:
+        flo, fhi = FLOAT_RANGES[name]
+        return Annotated[float, Field(ge=flo, le=fhi)]
     return tp
 
 
@@ -336,6 +340,9 @@ class EventJointResponse(_Response):
     id: int
     t_first: float = Field(description="session time the joint was first flagged, s")
     conditions: list[bool] = Field(description="condition bits at the first flag")
+    residual: bool = Field(
+        default=False, description="the momentum residual flagged the joint at its first flag"
+    )
     planned: bool
 
 

@@ -53,11 +53,14 @@ def keep(ev: Mapping[str, Any], which: str) -> bool:
     return kind_of(ev) == which
 
 
-def _bits(conditions: Sequence[Any]) -> str:
-    return "".join(
+def _bits(conditions: Sequence[Any], residual: bool = False) -> str:
+    """C1-C3 at the joint's first flag, bold where violated, then R where the momentum
+    residual flagged it (a joint the residual alone flagged has C1-C3 all grey)."""
+    out = "".join(
         f"<b>C{k + 1}</b> " if bool(c) else f"<span style='color:#aaa'>C{k + 1}</span> "
         for k, c in enumerate(list(conditions)[:3])
     )
+    return out + ("<b title='momentum residual'>R</b> " if residual else "")
 
 
 def _contact_cause(contact_id: Any, contacts: Sequence[Mapping[str, Any]]) -> str:
@@ -111,7 +114,7 @@ def event_rows(
             mark = " <i>(planned)</i>" if jj.get("planned") else ""
             lines.append(
                 f"{name} (ID {jid}) +{ms:.0f} ms <span class='bits'>"
-                f"{_bits(jj.get('conditions', ()))}</span>{mark}"
+                f"{_bits(jj.get('conditions', ()), bool(jj.get('residual')))}</span>{mark}"
             )
         if hit:
             force = float(hit.get("peak_force") or 0.0)

@@ -311,6 +311,8 @@ class SettingsPanel:
         w = self._warn.get(key)
         if w is None:
             return
+        if isinstance(value, float):
+            value += 0.0  # -0.0 reads as 0.0
         text = WARNINGS.get((key, str(value)), "")
         w.content = f"<span style='color:#b35c00'>{text}</span>" if text else ""
         w.visible = bool(text)

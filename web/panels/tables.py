@@ -94,7 +94,7 @@ def marks_text(links: Sequence[str], codes: Sequence[int]) -> str:
     ]
     n_cond = len(by_state.get("condition", ()))
     if n_cond:
-        parts.append(f"condition violated (orange): {n_cond} links")
+        parts.append(f"condition violated (orange): {n_cond} link{'' if n_cond == 1 else 's'}")
     return "marked links · " + (" · ".join(parts) if parts else "none")
 
 
