@@ -8,9 +8,10 @@ flags, and at most `match_window` s before it.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
+if TYPE_CHECKING:
+    from detector import StepOutput
 
 __all__ = ["EventLog"]
 
@@ -44,15 +45,9 @@ class EventLog:
     def any_open(self) -> bool:
         return bool(self._open)
 
-    def update(
-        self,
-        t: float,
-        collision: np.ndarray,
-        conditions: np.ndarray,
-        residual: np.ndarray | None = None,
-    ) -> bool:
-        """Feed one cycle; True when an event opened or closed."""
-        changes = self._tracker.update(t, collision, conditions, residual)
+    def update(self, t: float, out: StepOutput) -> bool:
+        """Feed one cycle's detector output; True when an event opened or closed."""
+        changes = self._tracker.update(t, out.collision, out.conditions, out.residual_flag)
         for ev in changes:
             if ev.t_end is None:
                 self._open[ev.event_id] = ev

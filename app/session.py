@@ -776,7 +776,7 @@ class Session:
         out = self._det.step(s.q, s.qd, s.tau, s.q_des, momentum=s.momentum, beta=s.beta)
         t = s.t
         planned = t <= self._planned_until
-        changed = self._events.update(t, out.collision, out.conditions, out.residual_flag)
+        changed = self._events.update(t, out)
         change = self._reaction.update(t, out.collision & ~planned)
         st, r = self._reaction_status, self._reaction
         if change.hold or change.resume or st["latched"] != r.latched or st["policy"] != r.policy:

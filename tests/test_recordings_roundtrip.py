@@ -234,3 +234,17 @@ def test_read_recording_gives_back_the_session(recorded):
     assert "<mujoco" in rec.metadata["model_xml"]
     # Samples the detector held before the first recorded cycle (for a replay's block phase).
     assert rec.metadata["detector_samples_held"] == cycles[0].index
+
+
+def test_the_hits_event_says_which_joints_the_residual_flagged(recorded):
+    # The simulator's default runs the residual beside the conditions: the hard wrist hit's
+    # event marks the joints it flagged (the Events tab's R), on the API and in /events.
+    path, _, _, events, _ = recorded
+    joints = [j for ev in events for j in ev["joints"]]
+    assert joints and all(isinstance(j["residual"], bool) for j in joints)
+    assert any(j["residual"] for j in joints)
+    topics, *_ = _topic_messages(path)
+    recorded_joints = [
+        j for _, _, m in topics[S.TOPIC_EVENTS] for j in json.loads(m.data).get("joints", ())
+    ]
+    assert any(j.get("residual") for j in recorded_joints)
