@@ -314,7 +314,7 @@ class SettingsPanel:
         if isinstance(value, float):
             value += 0.0  # -0.0 reads as 0.0
         text = WARNINGS.get((key, str(value)), "")
-        w.content = f"<span style='color:#b35c00'>{text}</span>" if text else ""
+        w.content = f"<span style='color:#b35c00;font-size:0.85em'>{text}</span>" if text else ""
         w.visible = bool(text)
 
     def set_disabled(self, disabled: bool) -> None:
