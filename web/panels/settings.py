@@ -314,7 +314,11 @@ class SettingsPanel:
         if isinstance(value, float):
             value += 0.0  # -0.0 reads as 0.0
         text = WARNINGS.get((key, str(value)), "")
-        w.content = f"<span style='color:#b35c00;font-size:0.85em'>{text}</span>" if text else ""
+        w.content = (
+            f"<div style='color:#b35c00;font-size:0.85em;padding:0 0.75em'>{text}</div>"
+            if text
+            else ""
+        )
         w.visible = bool(text)
 
     def set_disabled(self, disabled: bool) -> None:
