@@ -163,7 +163,8 @@ def health_html(health: Mapping[str, Any]) -> str:
     err = health.get("errors") or 0
     err_s = f" · <b style='color:#c8102e'>{int(err)} errors</b>" if err else ""
     return (
-        f"<div id='jg-health' data-state='{word}' style='font:12px system-ui,sans-serif'>"
+        f"<div id='jg-health' data-state='{word}' "
+        "style='font:12px system-ui,sans-serif;padding:0 0.75em'>"
         f"<span style='background:{colour};color:#fff;border-radius:3px;padding:1px 6px'>"
         f"loop {rate}{goal} · {word}</span>{comp}{over_s}{err_s}</div>"
     )
