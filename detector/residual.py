@@ -273,13 +273,17 @@ class RecentPeak:
 
     def peak(self) -> np.ndarray | None:
         """`(n,)` N·m, or None while fewer than `cycles + guard` outputs were pushed."""
-        if self._count < len(self._buf):
+        size = len(self._buf)
+        if self._count < size:
             return None
         if not self.guard:
             return self._buf.max(axis=0)
-        # The oldest `cycles` rows of the ring: from the next write on.
-        rows = (self._i + np.arange(self.cycles)) % len(self._buf)
-        return self._buf[rows].max(axis=0)
+        # The oldest `cycles` rows of the ring, from the next write on: at most two slices
+        # (no index array per cycle).
+        a, b = self._i, self._i + self.cycles
+        if b <= size:
+            return self._buf[a:b].max(axis=0)
+        return np.maximum(self._buf[a:].max(axis=0), self._buf[: b - size].max(axis=0))
 
     def push(self, r: np.ndarray) -> None:
         self._buf[self._i] = np.abs(r)
