@@ -17,6 +17,12 @@ one 18 % less time). The median of the filled torque counts ranks (`_median_rank
 than partitioning; a sliding window's keeps it sorted, replacing only the entries that
 changed since the cycle before (`_slid_median`, `_replace`).
 
+`run` works on borrowed views of its arrays (`_borrow`: no reference count). numba counts
+references to an array variable with atomic instructions, and the inlined functions bind
+their array arguments anew on every call: about 30 locked increments and decrements per
+joint-sample, a fifth of a sliding run's time in the profile (borrowed: a sliding batch
+took 22 % less time, a block one 8 %).
+
 State (the streaming detector's, so a batch run continues a stream exactly; also
   cmed, cmad (n, 2·cap) centred local statistics by ring column, `fresh` the first sample
   they are valid from, lastbad (n,) the newest sample with a non-finite signal, csort
@@ -42,7 +48,9 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from numba import carray, types
 from numba import njit as _numba_njit
+from numba.extending import intrinsic
 
 from ._kernel import NO_RUN
 
@@ -69,6 +77,26 @@ def njit(inline: str = "never", **opts: Any) -> Callable[[Callable], Any]:
             return _numba_njit(cache=False, inline=inline, **opts)(fn)
 
     return wrap
+
+
+@intrinsic
+def _data(typingctx, arr):
+    """The data pointer of the C-contiguous array `arr` (any other layout: a typing error,
+    as `_borrow`'s view would be wrong)."""
+    if not isinstance(arr, types.Array) or arr.layout != "C":
+        return None
+
+    def codegen(context, builder, signature, args):
+        return context.make_array(signature.args[0])(context, builder, args[0]).data
+
+    return types.CPointer(arr.dtype)(arr), codegen
+
+
+@njit(inline="always", **_opts)
+def _borrow(a):
+    """A view of the C-contiguous `a` without a reference count (NULL meminfo): valid while
+    `a` is alive."""
+    return carray(_data(a), a.shape)
 
 
 @njit(inline="always", **_opts)
@@ -177,8 +205,8 @@ def _cached_stats(hist, j, a, m, h, cmed, cmad, work, emed, emad, reuse, store):
     in `emed`, `emad` (n, cap, h) by the window's first column and length; `reuse`: read
     the left ends from there (every cycle since they were stored took this path)."""
     cap = emed.shape[1]
-    for i in range(h, m - h):
-        work[MED, i], work[MAD, i] = cmed[j, a + i], cmad[j, a + i]
+    work[MED, h : m - h] = cmed[j, a + h : a + m - h]
+    work[MAD, h : m - h] = cmad[j, a + h : a + m - h]
     if reuse:
         col = a % cap
         for i in range(h):
@@ -360,58 +388,67 @@ def _finish(src, js, a, c, prm, linear, tracking, work, stf, sti, j, median):
     """The rest of `_window` for `c` finite samples `src[:, js, a : a+c]` whose local
     median and MAD are in `work`: outliers, the filled torque, requirements, ranges."""
     dt, n_sigmas = prm[0], prm[1]
+    # Views and zero-based loops: no negative-index fix-up per access, no branch on
+    # `tracking` per sample (every value here is finite: selects, not max()/min()).
+    pos, vel = src[0, js, a : a + c], src[1, js, a : a + c]
+    tor, des = src[2, js, a : a + c], src[3, js, a : a + c]
+    lmed, lmad, fill, mark = work[MED, :c], work[MAD, :c], work[FILL, :c], work[MARK, :c]
     outl = 0
     for i in range(c):
-        t = src[2, js, a + i]
-        work[FILL, i] = t
-        if abs(t - work[MED, i]) > n_sigmas * work[MAD, i]:
-            work[MARK, i] = 1.0
+        t = tor[i]
+        fill[i] = t
+        if abs(t - lmed[i]) > n_sigmas * lmad[i]:
+            mark[i] = 1.0
             outl += 1
         else:
-            work[MARK, i] = 0.0
+            mark[i] = 0.0
     if outl > 0:
         for i in range(c):
-            if work[MARK, i] == 0.0:
+            if mark[i] == 0.0:
                 continue
-            med = work[MED, i]
+            med = lmed[i]
             if not linear:
-                sign = 1.0 if src[2, js, a + i] > med else -1.0
-                work[FILL, i] = med + sign * (n_sigmas * work[MAD, i])
+                sign = 1.0 if tor[i] > med else -1.0
+                fill[i] = med + sign * (n_sigmas * lmad[i])
                 continue
             lo = i - 1
-            while lo >= 0 and work[MARK, lo] != 0.0:
+            while lo >= 0 and mark[lo] != 0.0:
                 lo -= 1
             hi = i + 1
-            while hi < c and work[MARK, hi] != 0.0:
+            while hi < c and mark[hi] != 0.0:
                 hi += 1
             if lo >= 0 and hi < c:
-                ta, tb = src[2, js, a + lo], src[2, js, a + hi]
+                ta, tb = tor[lo], tor[hi]
                 slope = (tb - ta) / (hi - lo)
-                work[FILL, i] = slope * (i - lo) + ta
+                fill[i] = slope * (i - lo) + ta
             elif lo >= 0:
-                work[FILL, i] = src[2, js, a + lo]
+                fill[i] = tor[lo]
             elif hi < c:
-                work[FILL, i] = src[2, js, a + hi]
+                fill[i] = tor[hi]
             else:
-                work[FILL, i] = med
+                fill[i] = med
     t1 = -np.inf
-    t2 = abs(src[0, js, a] - src[3, js, a])
+    if tracking:
+        for i in range(1, c):
+            x = abs((pos[i] - des[i]) - (pos[i - 1] - des[i - 1]))
+            t1 = x if x > t1 else t1
+    else:
+        for i in range(1, c):
+            x = abs(pos[i] - pos[i - 1])
+            t1 = x if x > t1 else t1
+    t2 = abs(pos[0] - des[0])
     t3 = -np.inf
-    p_lo = p_hi = src[0, js, a]
-    v_lo = v_hi = src[1, js, a]
-    f_lo = f_hi = work[FILL, 0]
+    p_lo = p_hi = pos[0]
+    v_lo = v_hi = vel[0]
+    f_lo = f_hi = fill[0]
     for i in range(1, c):
-        p, d = src[0, js, a + i], src[3, js, a + i]
-        pp, pd = src[0, js, a + i - 1], src[3, js, a + i - 1]
-        x = abs((p - d) - (pp - pd)) if tracking else abs(p - pp)
-        # Selects rather than max()/min(): every value here is finite.
-        t1 = x if x > t1 else t1
-        e = abs(p - d)
+        p = pos[i]
+        e = abs(p - des[i])
         t2 = e if e > t2 else t2
-        f = work[FILL, i]
-        df = abs(f - work[FILL, i - 1])
+        f = fill[i]
+        df = abs(f - fill[i - 1])
         t3 = df if df > t3 else t3
-        v = src[1, js, a + i]
+        v = vel[i]
         p_lo = p if p < p_lo else p_lo
         p_hi = p if p > p_hi else p_hi
         v_lo = v if v < v_lo else v_lo
@@ -422,7 +459,7 @@ def _finish(src, js, a, c, prm, linear, tracking, work, stf, sti, j, median):
     stf[j, 3], stf[j, 4], stf[j, 5] = p_hi - p_lo, v_hi - v_lo, f_hi - f_lo
     if median:
         stf[j, 6] = _median_rank(work, FILL, c, work, SORT)
-    stf[j, 7] = work[FILL, c - 1]
+    stf[j, 7] = fill[c - 1]
     sti[j, 0] = outl
     sti[j, 1] = 1
 
@@ -484,8 +521,18 @@ def run(
     m, h, linear, tracking, need, g = iprm[0], iprm[1], iprm[2], iprm[3], iprm[4], iprm[5]
     start = iprm[6] != 0
     dt = prm[0]
-    work = np.empty((5, m))  # scratch of `_window`
-    comp = np.empty((4, 1, m))
+    work_own = np.empty((5, m))  # scratch of `_window`
+    comp_own = np.empty((4, 1, m))
+    work, comp = _borrow(work_own), _borrow(comp_own)
+    hist, prm, stf, sti = _borrow(hist), _borrow(prm), _borrow(stf), _borrow(sti)
+    cmed, cmad, lastbad = _borrow(cmed), _borrow(cmad), _borrow(lastbad)
+    csort, csend, emed, emad = _borrow(csort), _borrow(csend), _borrow(emed), _borrow(emad)
+    estart, fwin = _borrow(estart), _borrow(fwin)
+    x = (_borrow(x[0]), _borrow(x[1]), _borrow(x[2]), _borrow(x[3]))
+    values, thresholds, ranges = _borrow(values), _borrow(thresholds), _borrow(ranges)
+    readings, excess, disp, dvel = _borrow(readings), _borrow(excess), _borrow(disp), _borrow(dvel)
+    filt, conditions, collision = _borrow(filt), _borrow(conditions), _borrow(collision)
+    fault, jready, outliers = _borrow(fault), _borrow(jready), _borrow(outliers)
     own = np.zeros(n, dtype=np.bool_)  # the joints in their own grace
     for r in range(x[0].shape[0]):
         k = k0 + r
@@ -620,6 +667,7 @@ def run(
             cmad[j, centre], cmad[j, centre + cap] = ma, ma
 
         w = w_next
+    work_own[0, 0] = comp_own[0, 0, 0] = 0.0  # alive until here
     return w
 
 
