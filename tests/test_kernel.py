@@ -209,6 +209,24 @@ def test_run_refuses_bad_shapes():
     assert det.samples_held == 0
 
 
+def test_the_kernel_refuses_arrays_it_cannot_borrow():
+    """`run` reads its arrays through views without a reference count, which are right
+    only for C-contiguous memory: any other layout must fail to compile, not read wrong."""
+    impl = _kernel.active()
+    if impl is None:
+        pytest.skip("numba not installed")
+    import numba
+
+    @numba.njit
+    def borrow(a):
+        return impl._borrow(a)[1, 0]
+
+    x = np.arange(12.0).reshape(3, 4)
+    assert borrow(x) == 4.0
+    with pytest.raises(numba.core.errors.TypingError):
+        borrow(x[:, ::2])
+
+
 _NO_NUMBA = """
 import json, sys
 sys.modules["numba"] = None  # `import numba` raises ImportError
