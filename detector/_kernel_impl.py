@@ -137,19 +137,30 @@ def _replace(buf, r, count, old, x):
 
 
 @njit(inline="always", **_opts)
+def _ring(x, cap):
+    """`x % cap` for a column `x` of the doubled ring (0 <= x < 2·cap: no division)."""
+    if 0 <= x < 2 * cap:
+        return x - cap if x >= cap else x
+    return x % cap
+
+
+@njit(inline="always", **_opts)
 def _kth_deviation(s, r, c, na, med, t):
-    """The t-th smallest (1-based) |x − med| of the sorted `s[r, :c]` split at `na`."""
+    """The t-th smallest (1-based) |x − med| of the sorted `s[r, :c]` split at `na`.
+    Indexed with unsigned integers: every index here is in range, and a signed one would
+    be checked for a negative value (Python's from-the-end indexing) at each access."""
+    row = s[r]
     i0 = max(0, t - (c - na))
     i1 = min(t, na)
     best = np.inf
     if i0 == 0:  # all t from above the median
-        best = s[r, na + t - 1] - med
+        best = row[np.uintp(na + t - 1)] - med
         i0 = 1
     if i1 == t:  # all t from below
-        best = min(best, med - s[r, na - t])
+        best = min(best, med - row[np.uintp(na - t)])
         i1 = t - 1
     for i in range(i0, i1 + 1):
-        best = min(best, max(med - s[r, na - i], s[r, na + t - i - 1] - med))
+        best = min(best, max(med - row[np.uintp(na - i)], row[np.uintp(na + t - i - 1)] - med))
     return best
 
 
@@ -208,7 +219,7 @@ def _cached_stats(hist, j, a, m, h, cmed, cmad, work, emed, emad, reuse, store):
     work[MED, h : m - h] = cmed[j, a + h : a + m - h]
     work[MAD, h : m - h] = cmad[j, a + h : a + m - h]
     if reuse:
-        col = a % cap
+        col = _ring(a, cap)
         for i in range(h):
             work[MED, i], work[MAD, i] = emed[j, col, i], emad[j, col, i]
     else:
@@ -225,7 +236,7 @@ def _cached_stats(hist, j, a, m, h, cmed, cmad, work, emed, emad, reuse, store):
         md, ma = _med_mad(work, SORT, count + 1)
         work[MED, i], work[MAD, i] = md, ma
         if store:  # window of length count + 1 = L from column a + i - h
-            col = (a + i - h) % cap
+            col = _ring(a + i - h, cap)
             emed[j, col, count - h], emad[j, col, count - h] = md, ma
 
 
