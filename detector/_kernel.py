@@ -33,6 +33,7 @@ __all__ = [
     "name",
     "outputs",
     "params",
+    "touch_rows",
     "unpack",
     "use",
     "warm",
@@ -143,13 +144,31 @@ def outputs(shape: tuple[int, ...], touch: bool = False) -> tuple[np.ndarray, ..
     asks for them from 4 MB on), whose first touch costs far less than that of 4 KiB
     pages (a batch's outputs are about 150 bytes per joint-sample; their first touch was
     a third of a block-mode `detect`). So a field kept alone keeps the whole buffer.
-    `touch`: write the buffer once now, in order, so that its pages are faulted in here
-    rather than at the kernel's first writes (threads faulting at once contend)."""
+    `touch`: fault the buffer's pages in now (`touch_rows`) rather than at the kernel's
+    first writes."""
     size, layout = _layout(tuple(shape))
     buf = np.zeros(size, dtype=np.uint8)
+    arrays = tuple([np.ndarray(dims, dtype, buf, offset) for dims, dtype, offset in layout])
     if touch:
-        buf.fill(0)
-    return tuple([np.ndarray(dims, dtype, buf, offset) for dims, dtype, offset in layout])
+        touch_rows(arrays, 0, shape[0])
+    return arrays
+
+
+#: Bytes between two writes of `touch_rows`: the smallest page.
+_PAGE = 4096
+
+
+def touch_rows(arrays: tuple[np.ndarray, ...], a: int, b: int) -> None:
+    """Fault in the pages of rows `a:b` of every `outputs` array, field after field, by
+    writing a zero byte into each 4 KiB of them (the memory is zeroed already: the OS
+    zeroes a fresh page at its first touch, and that is the cost). In order, before the
+    kernel: its interleaved first writes to 13 fields fault far more slowly. Threads
+    may touch their own rows at once (two threads take 0.57× one thread's time)."""
+    for arr in arrays:
+        rows = arr[a:b].reshape(-1).view(np.uint8)
+        rows[::_PAGE] = 0
+        if rows.size:
+            rows[-1] = 0
 
 
 @functools.lru_cache(maxsize=8)

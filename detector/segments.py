@@ -61,16 +61,16 @@ def run_segments(
     from .core import Detector  # core imports this module's users
 
     t_len, n = sig[0].shape
-    # Every page faulted in at once, in order, before any kernel writes: the kernel's
-    # interleaved first writes to 13 fields fault far more slowly, and faults from two
-    # threads at once contend (a block-mode run on two threads was slower than on one).
-    arrays = _kernel.outputs((t_len, n), touch=True)
     pre = lead(cfg)
     parts = max(1, min(workers, t_len // max(MIN_SEGMENT, pre)))  # each starts >= pre
     bounds = [t_len * i // parts for i in range(parts + 1)]
+    # Each thread faults in the pages of its own rows before its kernel run: the OS's
+    # zeroing of fresh pages is most of the outputs' cost in a block-mode run.
+    arrays = _kernel.outputs((t_len, n))
 
     def segment(i: int) -> None:
         a, b = bounds[i], bounds[i + 1]
+        _kernel.touch_rows(arrays, a, b)
         det = Detector(cfg, n, ids)
         if a > 0:
             det._start_at(a - pre)

@@ -375,6 +375,8 @@ def test_outputs_are_zeroed_separate_fields_of_one_buffer(touch, shape):
         )
         assert a.shape == want and a.flags.c_contiguous and a.flags.writeable, f
         assert not a.any(), f  # zeroed, touched or not
+    _kernel.touch_rows(arrays, shape[0] // 3, shape[0])  # a thread's rows: still zeros
+    assert not any(a.any() for a in arrays)
     for i, a in enumerate(arrays):  # no two fields share a byte
         a[...] = 1
         assert all(not b.any() for b in arrays[i + 1 :])
