@@ -33,10 +33,10 @@ __all__ = [
     "name",
     "outputs",
     "params",
-    "touch_rows",
     "unpack",
     "use",
     "warm",
+    "zero_rows",
 ]
 
 Kernel = Literal["auto", "numba", "numpy"]
@@ -136,7 +136,7 @@ _TRIPLES = ("values", "thresholds", "ranges", "readings", "conditions")
 _BOOLS = ("conditions", "collision", "fault", "joint_ready")
 
 
-def outputs(shape: tuple[int, ...], touch: bool = False) -> tuple[np.ndarray, ...]:
+def outputs(shape: tuple[int, ...], zero: bool = True) -> tuple[np.ndarray, ...]:
     """Zeroed output arrays of `run` (order `FIELDS`) for `shape` = (T, n): each field
     contiguous, (T, n, 3) or (T, n); bool, int64 (outliers) or float64.
 
@@ -144,31 +144,26 @@ def outputs(shape: tuple[int, ...], touch: bool = False) -> tuple[np.ndarray, ..
     asks for them from 4 MB on), whose first touch costs far less than that of 4 KiB
     pages (a batch's outputs are about 150 bytes per joint-sample; their first touch was
     a third of a block-mode `detect`). So a field kept alone keeps the whole buffer.
-    `touch`: fault the buffer's pages in now (`touch_rows`) rather than at the kernel's
-    first writes."""
+    Zeroed by writing it once, in order, so that its pages are faulted in here rather
+    than at the kernel's interleaved first writes to 13 fields, which fault far more
+    slowly (and not `np.zeros`: where the allocator reuses memory, calloc writes it too).
+    `zero=False`: left as allocated; the caller zeroes every row before the kernel
+    writes it (`zero_rows`), e.g. each thread its own rows."""
     size, layout = _layout(tuple(shape))
-    buf = np.zeros(size, dtype=np.uint8)
+    buf = np.empty(size, dtype=np.uint8)
     arrays = tuple([np.ndarray(dims, dtype, buf, offset) for dims, dtype, offset in layout])
-    if touch:
-        touch_rows(arrays, 0, shape[0])
+    if zero:
+        zero_rows(arrays, 0, shape[0])
     return arrays
 
 
-#: Bytes between two writes of `touch_rows`: the smallest page.
-_PAGE = 4096
-
-
-def touch_rows(arrays: tuple[np.ndarray, ...], a: int, b: int) -> None:
-    """Fault in the pages of rows `a:b` of every `outputs` array, field after field, by
-    writing a zero byte into each 4 KiB of them (the memory is zeroed already: the OS
-    zeroes a fresh page at its first touch, and that is the cost). In order, before the
-    kernel: its interleaved first writes to 13 fields fault far more slowly. Threads
-    may touch their own rows at once (two threads take 0.57× one thread's time)."""
+def zero_rows(arrays: tuple[np.ndarray, ...], a: int, b: int) -> None:
+    """Zero rows `a:b` of every `outputs` array, field after field (each a contiguous
+    run of memory). Threads may zero their own rows at once: the cost is mostly the
+    OS's zeroing of fresh pages at their first touch, which two threads share (0.57×
+    one thread's time)."""
     for arr in arrays:
-        rows = arr[a:b].reshape(-1).view(np.uint8)
-        rows[::_PAGE] = 0
-        if rows.size:
-            rows[-1] = 0
+        arr[a:b] = 0
 
 
 @functools.lru_cache(maxsize=8)

@@ -64,13 +64,13 @@ def run_segments(
     pre = lead(cfg)
     parts = max(1, min(workers, t_len // max(MIN_SEGMENT, pre)))  # each starts >= pre
     bounds = [t_len * i // parts for i in range(parts + 1)]
-    # Each thread faults in the pages of its own rows before its kernel run: the OS's
-    # zeroing of fresh pages is most of the outputs' cost in a block-mode run.
-    arrays = _kernel.outputs((t_len, n))
+    # Each thread zeroes its own rows before its kernel run: writing the outputs the
+    # first time (the OS zeroing fresh pages) is most of their cost in a block-mode run.
+    arrays = _kernel.outputs((t_len, n), zero=False)
 
     def segment(i: int) -> None:
         a, b = bounds[i], bounds[i + 1]
-        _kernel.touch_rows(arrays, a, b)
+        _kernel.zero_rows(arrays, a, b)
         det = Detector(cfg, n, ids)
         if a > 0:
             det._start_at(a - pre)

@@ -362,10 +362,18 @@ def test_the_kernels_median_and_mad_are_the_order_statistics(c, seed, step):
     assert mad == MAD_SCALE * np.median(np.abs(x - ref))
 
 
-@pytest.mark.parametrize("touch", [False, True])
+@pytest.mark.parametrize("by_rows", [False, True])
 @pytest.mark.parametrize("shape", [(0, 29), (1, 3), (15000, 29)])
-def test_outputs_are_zeroed_separate_fields_of_one_buffer(touch, shape):
-    arrays = _kernel.outputs(shape, touch=touch)
+def test_outputs_are_zeroed_separate_fields_of_one_buffer(by_rows, shape):
+    if by_rows:  # as `detect`'s threads do: each its own rows
+        arrays = _kernel.outputs(shape, zero=False)
+        for arr in arrays:
+            arr.view(np.uint8)[...] = 0xA5  # what reused memory may hold
+        cut = shape[0] // 3
+        _kernel.zero_rows(arrays, cut, shape[0])
+        _kernel.zero_rows(arrays, 0, cut)
+    else:
+        arrays = _kernel.outputs(shape)
     assert len(arrays) == len(_kernel.FIELDS)
     for f, a in zip(_kernel.FIELDS, arrays, strict=True):
         want = (
@@ -374,9 +382,7 @@ def test_outputs_are_zeroed_separate_fields_of_one_buffer(touch, shape):
             else shape
         )
         assert a.shape == want and a.flags.c_contiguous and a.flags.writeable, f
-        assert not a.any(), f  # zeroed, touched or not
-    _kernel.touch_rows(arrays, shape[0] // 3, shape[0])  # a thread's rows: still zeros
-    assert not any(a.any() for a in arrays)
+        assert not a.any(), f
     for i, a in enumerate(arrays):  # no two fields share a byte
         a[...] = 1
         assert all(not b.any() for b in arrays[i + 1 :])
