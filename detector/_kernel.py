@@ -144,17 +144,13 @@ def outputs(shape: tuple[int, ...], zero: bool = True) -> tuple[np.ndarray, ...]
     asks for them from 4 MB on), whose first touch costs far less than that of 4 KiB
     pages (a batch's outputs are about 150 bytes per joint-sample; their first touch was
     a third of a block-mode `detect`). So a field kept alone keeps the whole buffer.
-    Zeroed by writing it once, in order, so that its pages are faulted in here rather
-    than at the kernel's interleaved first writes to 13 fields, which fault far more
-    slowly (and not `np.zeros`: where the allocator reuses memory, calloc writes it too).
     `zero=False`: left as allocated; the caller zeroes every row before the kernel
-    writes it (`zero_rows`), e.g. each thread its own rows."""
+    writes it (`zero_rows`: `detect`'s threads, each its own rows, in order, so that the
+    pages are faulted in before the kernel's interleaved first writes to 13 fields, which
+    fault far more slowly). Zeroed (`np.zeros`): a step's row, in half the time."""
     size, layout = _layout(tuple(shape))
-    buf = np.empty(size, dtype=np.uint8)
-    arrays = tuple([np.ndarray(dims, dtype, buf, offset) for dims, dtype, offset in layout])
-    if zero:
-        zero_rows(arrays, 0, shape[0])
-    return arrays
+    buf = np.zeros(size, dtype=np.uint8) if zero else np.empty(size, dtype=np.uint8)
+    return tuple([np.ndarray(dims, dtype, buf, offset) for dims, dtype, offset in layout])
 
 
 def zero_rows(arrays: tuple[np.ndarray, ...], a: int, b: int) -> None:
