@@ -40,6 +40,8 @@ class EventLog:
         self._closed: dict[int, dict[str, Any]] = {}  # event_id → its (final) dict
         self._open: dict[int, Any] = {}
         self.snapshot: tuple[dict[str, Any], ...] = ()
+        #: Session time at which a hit's outcome becomes final (`outcomes`), inf: none.
+        self.outcome_due = float("inf")
 
     @property
     def any_open(self) -> bool:
@@ -70,11 +72,12 @@ class EventLog:
             for ev in reversed(events):
                 if ev.t_last < horizon:
                     break
-                if ev.hit_id is None:
-                    hid = self._match(ev, contacts)
-                    if hid is not None:
-                        ev.hit_id = hid
-                        self._closed.pop(ev.event_id, None)
+                # Matched again while recent: an event that opened before the newest hit's
+                # contact reached the session was matched to an older hit on that link.
+                hid = self._match(ev, contacts)
+                if hid is not None and hid != ev.hit_id:
+                    ev.hit_id = hid
+                    self._closed.pop(ev.event_id, None)
         out = []
         for ev in events:
             d = self._closed.get(ev.event_id)
@@ -87,6 +90,40 @@ class EventLog:
             keep = {ev.event_id for ev in events}
             self._closed = {k: v for k, v in self._closed.items() if k in keep}
         self.snapshot = tuple(out)
+
+    def outcomes(self, t: float, hits: Sequence[dict[str, Any]]) -> tuple[dict[str, Any], ...]:
+        """`hits` (as `refresh` saw them) with `event_id`, the first event matched to the
+        hit or None, and `flagged`: True once an event matched it; False once its
+        matching window has passed without one (a hit no joint flagged: e.g. a frontal
+        chest hit on the mounted robot, which loads no joint); None before that, or
+        without contact. A hit whose outcome is unchanged is passed on as it came."""
+        first: dict[Any, Any] = {}
+        for ev in self.snapshot:  # oldest first
+            hid = ev.get("hit_id")
+            if hid is not None and hid not in first:
+                first[hid] = ev.get("event_id")
+        out: list[dict[str, Any]] = []
+        due = float("inf")
+        final = self._match_window + _MATCH_MARGIN
+        for h in hits:
+            eid = first.get(h.get("hit_id"))
+            tc = h.get("t_contact")
+            if eid is not None:
+                flagged: bool | None = True
+            elif h.get("flagged") is True:  # its event has left the tracker's log
+                out.append(h)
+                continue
+            elif tc is not None and t >= float(tc) + final:
+                flagged = False
+            else:
+                flagged = None
+                if tc is not None:
+                    due = min(due, float(tc) + final)
+            if "flagged" not in h or h.get("flagged") != flagged or h.get("event_id") != eid:
+                h = {**h, "event_id": eid, "flagged": flagged}
+            out.append(h)
+        self.outcome_due = due
+        return tuple(out)
 
     def _match(self, ev: Any, contacts: list[tuple[float, int]]) -> int | None:
         times = [ev.t_start, *(j.t_first for j in ev.joints)]

@@ -815,8 +815,10 @@ class Session:
             or refresh_hits
             or contacts_changed
             or (self._events.any_open and k % _REFRESH_EVERY == 0)
+            or t >= self._events.outcome_due
         ):
             self._events.refresh(t, self._hits)
+            self._hits = self._events.outcomes(t, self._hits)
             if self._obstacle_book.contacts:
                 if changed:  # an event that just opened may be a contact's flag
                     self._refresh_obstacles(t)

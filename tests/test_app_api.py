@@ -133,6 +133,26 @@ def test_hard_wrist_hit_gives_a_right_arm_event_matched_to_it(api, robot):
     assert all(e["t_end"] is None or e["t_end"] >= t_contact for e in since)
 
 
+def _outcome(api: httpx.Client, hit_id: int) -> dict | None:
+    hit = next((h for h in api.get("/api/hits").json() if h["hit_id"] == hit_id), None)
+    return hit if hit is not None and hit.get("flagged") is not None else None
+
+
+def test_hits_say_whether_a_joint_flagged_them(api):
+    felt = hit_when_quiet(api)
+    hit = wait_for(lambda: _outcome(api, felt))
+    assert hit["flagged"] is True
+    assert hit["event_id"] in {e["event_id"] for e in api.get("/api/events").json()}
+    # A frontal chest hit: no moment about the torso yaw, the only joint that carries the
+    # chest of the mounted robot (docs/detector.md). After its matching window: unflagged.
+    r = api.post("/api/hits", json={"link": "chest_link", "intensity": "hard",
+                                    "direction": [-1.0, 0.0, 0.0]})  # fmt: skip
+    assert r.status_code == 200, r.text
+    chest = wait_for(lambda: _outcome(api, r.json()["hit_id"]))
+    assert chest["flagged"] is False and chest["event_id"] is None
+    assert chest["t_contact"] is not None and chest["peak_force"] > 100
+
+
 def test_hold_policy_holds_the_hit_chain(api, robot):
     right_arm = {j["name"] for j in robot["joints"] if j["chain"] == "right_arm"}
     assert api.put("/api/config", json={"hold_time": 30.0}).status_code == 200

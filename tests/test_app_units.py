@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import json
 import types
+from typing import Any
 
 import numpy as np
 import pytest
@@ -284,3 +285,54 @@ def test_state_json_encodes_joint_by_joint_the_same_object():
     assert json.loads(text) == c.state()
     assert json.loads(text)["joints"][1]["position"] is None
     assert [j["name"] for j in json.loads(text)["joints"]] == ["j0", "j1", "j2", "j3"]
+
+
+def _event_log_with_one_event(t_flag: float):
+    """An `EventLog` of three joints whose joint 1 flagged at `t_flag` (one cycle)."""
+    from app.events import EventLog
+
+    log = EventLog([0, 1, 2], {}, match_window=1.0, dt=0.008)
+
+    def out(flag: bool) -> Any:  # the `StepOutput` fields `EventLog.update` reads
+        col = np.array([False, flag, False])
+        return types.SimpleNamespace(
+            collision=col, conditions=np.tile(col[:, None], 3), residual_flag=np.zeros(3, bool)
+        )
+
+    t = 0.0
+    while t < t_flag + 0.5:
+        log.update(t, out(abs(t - t_flag) < 1e-9))
+        t = round(t + 0.008, 6)
+    return log
+
+
+def test_a_hit_outcome_is_flagged_once_matched_and_unflagged_after_its_window():
+    log = _event_log_with_one_event(t_flag=1.0)
+    matched = {"hit_id": 1, "link": "a", "t_contact": 0.996, "peak_force": 300.0}
+    unfelt = {"hit_id": 2, "link": "b", "t_contact": 3.0, "peak_force": 500.0}
+    missed = {"hit_id": 3, "link": "c", "t_contact": None, "status": "missed"}
+    log.refresh(1.2, [matched])  # the session refreshes as the flags come
+    hits = [matched, unfelt, missed]
+    log.refresh(3.5, hits)
+    first = log.outcomes(3.5, hits)
+    assert [(h["event_id"], h["flagged"]) for h in first] == [(1, True), (None, None), (None, None)]
+    assert log.outcome_due == pytest.approx(3.0 + 1.0 + 0.5)  # match window + margin
+    assert first[0] is not matched and matched.get("flagged") is None  # copies, not edits
+    later = log.outcomes(4.5, first)
+    assert [h["flagged"] for h in later] == [True, False, None]
+    assert later[0] is first[0]  # unchanged outcome: the same object (no re-record)
+    assert log.outcome_due == float("inf")
+    # An event that has left the tracker's log keeps its hit flagged.
+    log.snapshot = ()
+    assert log.outcomes(9.0, later)[0]["flagged"] is True
+
+
+def test_an_event_matched_before_the_newest_hit_was_known_goes_to_that_hit():
+    log = _event_log_with_one_event(t_flag=2.0)
+    older = {"hit_id": 1, "link": "a", "t_contact": 1.5}
+    newest = {"hit_id": 2, "link": "a", "t_contact": 1.995}
+    log.refresh(2.01, [older])  # the event opened before hit 2's contact was learnt
+    assert log.snapshot[0]["hit_id"] == 1
+    log.refresh(2.05, [older, newest])
+    assert log.snapshot[0]["hit_id"] == 2
+    assert [h["flagged"] for h in log.outcomes(3.6, [older, newest])] == [False, True]

@@ -132,6 +132,22 @@ def test_event_filter(which, ids):
     assert "overflow:auto" in event_table(EVENTS, HITS, JOINTS, which)
 
 
+def test_a_hit_no_joint_flagged_has_its_own_row_in_time_order():
+    unfelt = {"hit_id": 5, "link": "chest_link", "t_contact": 6.0, "peak_force": 744.2,
+              "flagged": False, "event_id": None}  # fmt: skip
+    pending = {"hit_id": 6, "link": "chest_link", "t_contact": 8.5, "flagged": None}
+    hits = [*HITS, unfelt, pending]
+    rows = event_rows(EVENTS, hits, JOINTS)
+    kinds = [r.split("data-kind='")[1].split("'")[0] for r in rows]
+    assert kinds == ["planned", "unflagged hit", "unplanned", "false alarm"]  # newest first
+    assert "hit #5 on chest_link, peak force 744 N: no joint flagged it" in rows[1]
+    assert "6.00 s" in rows[1]
+    only = event_rows(EVENTS, hits, JOINTS, "unflagged hit")
+    assert len(only) == 1 and "data-hit='5'" in only[0]  # not the one still pending
+    assert all("data-hit" not in r for r in event_rows(EVENTS, hits, JOINTS, "unplanned"))
+    assert "No hit has gone unflagged" in event_table(EVENTS, HITS, JOINTS, "unflagged hit")
+
+
 def test_banner_names_the_stop_its_joints_and_time():
     f = _frame(
         stop_latched=True,

@@ -362,3 +362,10 @@ class HitRecordResponse(_Response):
     t_contact: float | None = Field(description="first contact, session time, s")
     peak_force: float = Field(description="N")
     impulse: float = Field(description="N·s")
+    event_id: int | None = Field(None, description="the first event matched to the hit")
+    flagged: bool | None = Field(
+        None,
+        description="true once an event matched the hit; false once its matching window "
+        "(match_window + 0.5 s after contact) passed without one: no joint flagged it; "
+        "null before that or without contact",
+    )

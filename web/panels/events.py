@@ -17,7 +17,7 @@ import viser
 from ..colors import hex_of
 from ..protocol import JointMeta
 
-EventFilter = Literal["all", "unplanned", "planned", "false alarm", "matched hit"]
+EventFilter = Literal["all", "unplanned", "planned", "false alarm", "matched hit", "unflagged hit"]
 FILTERS: tuple[str, ...] = get_args(EventFilter)
 MAX_ROWS = 100  # newest rows sent to the browser (the whole log is in GET /api/events)
 
@@ -30,6 +30,7 @@ _CSS = (
     ".jgev .unpl{color:#fff;background:#c8102e;border-radius:3px;padding:0 4px}"
     f".jgev .pl{{background:{hex_of('planned_hit')};color:#fff;border-radius:3px;padding:0 4px}}"
     ".jgev .fa{background:#888;color:#fff;border-radius:3px;padding:0 4px}"
+    ".jgev .miss{background:#d97706;color:#fff;border-radius:3px;padding:0 4px}"
     ".jgev .bits b{color:#c8102e}</style>"
 )
 
@@ -46,6 +47,8 @@ def kind_of(ev: Mapping[str, Any]) -> str:
 def keep(ev: Mapping[str, Any], which: str) -> bool:
     if which == "all":
         return True
+    if which == "unflagged hit":  # rows of hits, not of events
+        return False
     if which == "matched hit":
         return ev.get("hit_id") is not None
     if which == "unplanned":
@@ -87,12 +90,57 @@ def event_rows(
     limit: int = MAX_ROWS,
     contacts: Sequence[Mapping[str, Any]] = (),
 ) -> list[str]:
-    """`<tr>` strings, newest event first, of the events passing filter `which` (an event
-    matched to a contact with an obstacle names it, with `contacts`' peak and limit)."""
+    """`<tbody>` strings, newest first, of the events passing filter `which` (an event
+    matched to a contact with an obstacle names it, with `contacts`' peak and limit) and,
+    for "all" and "unflagged hit", of the hits no joint flagged (`flagged` false: the
+    session's verdict once the hit's matching window has passed)."""
+    # Newest first across both: an event row's time is its start, a hit row's its contact.
+    timed = [
+        *_event_rows(events, hits, joints, which, limit, contacts),
+        *_unflagged_rows(hits, which),
+    ]
+    timed.sort(key=lambda tr: -tr[0])  # stable: events of one start keep their order
+    return [r for _, r in timed[:limit]]
+
+
+def _unflagged_rows(hits: Sequence[Mapping[str, Any]], which: str) -> list[tuple[float, str]]:
+    if which not in ("all", "unflagged hit"):
+        return []
+    out = []
+    for h in hits:
+        if h.get("flagged") is not False:
+            continue
+        t = float(h.get("t_contact") or 0.0)
+        force = float(h.get("peak_force") or 0.0)
+        out.append(
+            (
+                t,
+                f"<tbody data-hit='{h.get('hit_id')}' data-kind='unflagged hit'>"
+                f"<tr class='top'><td class='n'>hit</td><td class='n'>{t:.2f} s</td>"
+                "<td><span class='miss'>not flagged</span></td><td class='n'></td></tr>"
+                f"<tr><td></td><td colspan='3'>hit #{h.get('hit_id')} on "
+                f"{html.escape(str(h.get('link')))}, peak force {force:.0f} N: no joint "
+                "flagged it. <span style='color:#777'>A force with no moment about any "
+                "joint (a frontal chest hit on the mounted robot) loads none of them."
+                "</span></td></tr></tbody>",
+            )
+        )
+    return out
+
+
+def _event_rows(
+    events: Sequence[Mapping[str, Any]],
+    hits: Sequence[Mapping[str, Any]],
+    joints: Sequence[JointMeta],
+    which: str,
+    limit: int,
+    contacts: Sequence[Mapping[str, Any]],
+) -> list[tuple[float, str]]:
+    """`event_rows` of the events only, as (t_start, row) pairs."""
     by_hit = {h.get("hit_id"): h for h in hits}
     by_contact = {c.get("contact_id"): c for c in contacts}
     name_of = {j.id: j.name for j in joints}
-    rows: list[str] = []
+    rows: list[tuple[float, str]] = []
     for ev in reversed(list(events)):
         if not keep(ev, which):
             continue
@@ -128,7 +176,7 @@ def event_rows(
             cause = "no hit matched"
         # Two lines per event, so that the narrow panel shows it whole: the summary, then
         # the cause and the joints across the table's width.
-        rows.append(
+        row = (
             f"<tbody data-event='{ev.get('event_id')}' data-kind='{kind}'>"
             f"<tr class='top'><td class='n'>#{ev.get('event_id')}</td>"
             f"<td class='n'>{t_start:.2f} s</td>"
@@ -136,6 +184,7 @@ def event_rows(
             f"<tr><td></td><td colspan='3'>{cause}<br>{'<br>'.join(lines)}"
             f"<div style='color:#777'>times {after}</div></td></tr></tbody>"
         )
+        rows.append((t_start, row))
         if len(rows) >= limit:
             break
     return rows
@@ -151,12 +200,15 @@ def event_table(
 ) -> str:
     """The log as a scrollable HTML table (`height`: its CSS max-height)."""
     rows = event_rows(events, hits, joints, which, contacts=contacts)
-    total = sum(1 for ev in events if keep(ev, which))
+    total = sum(1 for ev in events if keep(ev, which)) + len(_unflagged_rows(hits, which))
     if not rows:
+        if which == "unflagged hit":
+            return "<p id='jg-events-empty'>No hit has gone unflagged.</p>"
         what = "" if which == "all" else f" ({which})"
         return f"<p id='jg-events-empty'>No collision events{what} yet.</p>"
     head = (
-        "<thead><tr><th>#</th><th>start</th><th>kind</th><th>duration</th></tr>"
+        "<thead><tr><th class='n'>#</th><th class='n'>start</th><th>kind</th>"
+        "<th class='n'>duration</th></tr>"
         "<tr><th></th><th colspan='3'>matched hit · joints: first flag after the hit's "
         "contact · conditions at that flag</th></tr></thead>"
     )
