@@ -236,7 +236,17 @@ def test_plot_tick_labels_differ_and_carry_units(page, api):
 
     wait_for(frozen, timeout=60, every=2.0, what="the plots frozen on the event")
     assert page.get_by_label("freeze").is_checked()
+    assert page.get_by_label("pin this joint").is_checked()  # held on the event's joint
     page.get_by_role("button", name="Back to live").click()
+    # The jump's pin goes with it: the plots follow new flags again.
+    wait_for(
+        lambda: (
+            not page.get_by_label("pin this joint").is_checked()
+            and not page.get_by_label("freeze").is_checked()
+        ),
+        timeout=20,
+        what="live again, unpinned",
+    )
 
 
 def test_event_log_row_names_the_joints_and_the_peak_force(page, api):
@@ -266,6 +276,20 @@ def test_event_log_row_names_the_joints_and_the_peak_force(page, api):
     assert f"peak force {hit['peak_force']:.0f} N" in text, text
     assert f"hit #{hit['hit_id']}" in text and "unplanned" in text
     assert re.search(r"\+\d+ ms", text) and re.search(r"\d+ ms|open", text)
+    # A number not in the log is said where it was asked for.
+    field = page.get_by_label("event # to plot", exact=True)
+    field.fill("9999")
+    field.press("Tab")
+    go = page.get_by_role("button", name="Plot this event")
+    missing = page.get_by_text("event #9999 is not in the log").first
+
+    def said() -> bool:
+        if missing.is_visible():
+            return True
+        go.click()  # under load the number may reach the server after the first click
+        return False
+
+    wait_for(said, timeout=30, every=1.0, what="the log saying event #9999 is not in it")
     page.get_by_role("button", name="Close the event log").click()
 
 

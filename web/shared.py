@@ -68,13 +68,15 @@ class SharedPanels:
             live = gui.add_button("Back to live")
             self._plot_note = gui.add_markdown("")
             self._plots = JointPlots(gui, cfg.plot_points)
-        go.on_click(lambda _: self.jump_to_event(int(self._event_no.value)))
+        go.on_click(lambda _: self._plot_event_no())
+        self._pin.on_update(lambda _: self._pin_changed())
         live.on_click(lambda _: self._go_live())
         self.buffer = SignalBuffer(cfg.plot_history, len(self._joints))
         self._last: dict[str, str] = {}
         self._events_key: tuple = ()
         self._followed: object = None  # event id the plot joint last followed
         self._span: tuple[float, float] | None = None  # frozen window (s), None: live
+        self._jump_pinned = False  # the pin was set by "Plot this event", not by a viewer
         self._span_tag = ""
         self._frame: ViewFrame | None = None
 
@@ -136,17 +138,20 @@ class SharedPanels:
                 self._select.value = label  # type: ignore[misc]  # viser 1.1.1 typing: value setter
                 return
 
-    def jump_to_event(self, event_id: int) -> None:
-        """Freeze the plots around event `event_id`, on its first joint. ValueError if it
-        is not in the log or older than the plots' history."""
+    def jump_to_event(self, event_id: int) -> str | None:
+        """Freeze the plots around event `event_id`, on its first joint; the message
+        shown when it is not in the log (also in the Plots tab), else None."""
         f = self._frame
         ev = next((e for e in (f.events if f else ()) if e.get("event_id") == event_id), None)
         if ev is None:
-            self._plot_note.content = f"*event #{event_id} is not in the log*"
-            return
+            note = f"event #{event_id} is not in the log"
+            self._plot_note.content = f"*{note}*"
+            return note
         t0 = float(ev.get("t_start") or 0.0)
         if ev.get("joints"):
-            # The viewer asked for this joint: keep it.
+            # Held on this joint while frozen; "Back to live" lets go unless a viewer had
+            # pinned it already.
+            self._jump_pinned = self._jump_pinned or not self._pin.value
             self._pin.value = True  # type: ignore[misc]  # viser 1.1.1 typing: value setter
             self._select_id(self._event_joint(ev, f.hits if f else ()))
         self._span = (t0 + EVENT_SPAN[0], t0 + EVENT_SPAN[1])
@@ -156,11 +161,25 @@ class SharedPanels:
             f"**Frozen on event #{event_id}** (t = {t0:.2f} s); *Back to live* to scroll again."
         )
         self.update_plots(force=True)
+        return None
+
+    def _plot_event_no(self) -> None:
+        self.jump_to_event(int(self._event_no.value))  # a miss is noted in the tab
 
     def _go_live(self) -> None:
         self._span, self._span_tag = None, ""
         self._freeze.value = False  # type: ignore[misc]  # viser 1.1.1 typing: value setter
         self._plot_note.content = ""
+        if self._jump_pinned:  # follow the newest flag again, from the newest event on
+            self._jump_pinned = False
+            self._pin.value = False  # type: ignore[misc]  # viser 1.1.1 typing: value setter
+            self._followed = None
+
+    def _pin_changed(self) -> None:
+        # A viewer's own click on "pin this joint" is theirs to undo, not "Back to live"'s.
+        # (Our own writes of the pin land here too; `_jump_pinned` is set before them.)
+        if not self._pin.value:
+            self._jump_pinned = False
 
     def show_marks(self, links: Sequence[str], codes) -> None:
         """List the links drawn in a state other than normal (codes into colors.STATES)."""

@@ -138,7 +138,8 @@ class ControlPanel:
             "reaction policy",
             self._policies,
             initial_value=self._policy_now if self._policy_now in self._policies else None,
-            hint="monitor: report only · hold: the hit chain holds · stop: all hold, latched",
+            hint="monitor: report only · hold: the hit chain holds · retract: it backs off "
+            "along its path, then holds · stop: all hold, latched",
         )
         self.policy.on_update(self._policy)
         add(self.policy)

@@ -248,11 +248,17 @@ class EventLogWindow:
             self._filter = gui.add_dropdown("show", FILTERS, initial_value="all")
             self._event = gui.add_number("event # to plot", 1, min=1, step=1)
             go = gui.add_button("Plot this event")
+            note = gui.add_markdown("")
             close = gui.add_button("Close the event log")
             table = event_table(events, hits, self._joints, "all", "60vh", contacts=contacts)
             self._html = gui.add_html(table)
         self._filter.on_update(lambda _: setattr(self, "_last", ""))  # redrawn next refresh
-        go.on_click(lambda _: self._jump(int(self._event.value)))
+
+        def plot(_) -> None:
+            missing = self._jump(int(self._event.value))
+            note.content = f"*{missing}*" if missing else "Plotted: see the Plots tab."
+
+        go.on_click(plot)
         close.on_click(lambda _: self.close())
         panel.float(x=10, y=60, width=820, height=480)
         self._panel = panel
