@@ -162,8 +162,11 @@ def test_banner_names_the_stop_its_joints_and_time():
         config={"hold_time": 1.0},
     )
     assert "data-state='hold'" in banner_html(held, JOINTS)
-    cleared = _frame(t=12.0, reaction={"last_cleared": 11.0})
+    cleared = _frame(t=12.0, reaction={"last_cleared": 11.0}, motion="teleop")
     assert "data-state='cleared'" in banner_html(cleared, JOINTS)
+    # "holds its pose until a motion is started": gone once one is.
+    moving = _frame(t=12.0, reaction={"last_cleared": 11.0}, motion="wave")
+    assert banner_html(moving, JOINTS) == ""
     assert banner_html(_frame(), JOINTS) == ""
 
 

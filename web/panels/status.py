@@ -92,7 +92,9 @@ def banner_html(f: ViewFrame | None, joints: Sequence[JointMeta]) -> str:
             f"chain's last flag (policy hold).</span></div>{_TOASTS_CLEAR}"
         )
     cleared = r.get("last_cleared")
-    if cleared is not None and 0 <= f.t - float(cleared) < CLEARED_NOTE_S:
+    # Until a motion starts: the clear makes the held pose the goal ("teleop").
+    still = f.motion in (None, "teleop", "idle")
+    if cleared is not None and 0 <= f.t - float(cleared) < CLEARED_NOTE_S and still:
         return (
             f"<div id='jg-banner' data-state='cleared' style='{_BANNER};background:{_BLUE}'>"
             f"Stop cleared at t = {float(cleared):.2f} s: the robot holds its pose until a "
