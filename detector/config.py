@@ -198,27 +198,30 @@ class DetectorConfig:
             raise ValueError(f"n_sigmas must be at most {MAX_N_SIGMAS:g}, got {self.n_sigmas:g}")
         set_(self, "window", _int("window", self.window))
         set_(self, "hampel_window", _int("hampel_window", self.hampel_window))
+        hw = self.hampel_window
+        # The windows this hampel_window allows, named in each window refusal: the bounds
+        # alone (3..MAX_WINDOW) are not all usable with it.
+        usable = ""
+        if 1 <= hw <= MAX_HAMPEL_WINDOW and hw % 2 == 1:
+            lo, hi = max(3, hw), min(MAX_WINDOW, MAX_WINDOW_WORK // hw)
+            usable = f"; with hampel_window {hw}, window can be {lo} to {hi}"
         if not 3 <= self.window <= MAX_WINDOW:
             raise ValueError(
-                f"window must be between 3 and {MAX_WINDOW} samples, got {self.window}"
+                f"window must be between 3 and {MAX_WINDOW} samples{usable}, got {self.window}"
             )
-        if self.hampel_window < 1 or self.hampel_window % 2 == 0:
-            raise ValueError(
-                f"hampel_window must be a positive odd number, got {self.hampel_window}"
-            )
-        if self.hampel_window > self.window:
-            raise ValueError(
-                f"hampel_window ({self.hampel_window}) must not exceed window ({self.window})"
-            )
-        if self.hampel_window > MAX_HAMPEL_WINDOW:
+        if hw < 1 or hw % 2 == 0:
+            raise ValueError(f"hampel_window must be a positive odd number, got {hw}")
+        if hw > self.window:
+            raise ValueError(f"hampel_window ({hw}) must not exceed window ({self.window}){usable}")
+        if hw > MAX_HAMPEL_WINDOW:
             raise ValueError(
                 f"hampel_window must be at most {MAX_HAMPEL_WINDOW} samples (its cost grows "
-                f"with its square every cycle), got {self.hampel_window}"
+                f"with its square every cycle), got {hw}"
             )
-        if self.window * self.hampel_window > MAX_WINDOW_WORK:
+        if self.window * hw > MAX_WINDOW_WORK:
             raise ValueError(
                 f"window × hampel_window must be at most {MAX_WINDOW_WORK} (the cost of a "
-                f"threshold update), got {self.window} × {self.hampel_window}"
+                f"threshold update){usable}, got {self.window} × {hw}"
             )
         for name, options in (("fill", Fill), ("update", Update), ("fusion", Fusion)):
             value = getattr(self, name)

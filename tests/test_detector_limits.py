@@ -29,3 +29,12 @@ def test_the_corners_of_the_limits_are_allowed():
     DetectorConfig(window=MAX_WINDOW, hampel_window=3)
     DetectorConfig(window=MAX_WINDOW_WORK // MAX_HAMPEL_WINDOW, hampel_window=MAX_HAMPEL_WINDOW)
     DetectorConfig(window=MAX_WINDOW_WORK // 9, hampel_window=9)
+
+
+@pytest.mark.parametrize("window", [2, 3, 5, MAX_WINDOW_WORK // 9 + 1, MAX_WINDOW + 1])
+def test_a_refused_window_names_the_windows_usable_with_the_hampel_window(window):
+    hi = MAX_WINDOW_WORK // 9
+    with pytest.raises(ValueError, match=f"with hampel_window 9, window can be 9 to {hi}"):
+        DetectorConfig(window=window, hampel_window=9)
+    DetectorConfig(window=9, hampel_window=9)  # both ends named are allowed
+    DetectorConfig(window=hi, hampel_window=9)
