@@ -281,7 +281,8 @@ def test_event_log_row_names_the_joints_and_the_peak_force(page, api):
     field.fill("9999")
     field.press("Tab")
     go = page.get_by_role("button", name="Plot this event")
-    missing = page.get_by_text("event #9999 is not in the log").first
+    # (The Plots tab, hidden here, says it too.)
+    missing = page.locator("text=event #9999 is not in the log >> visible=true").first
 
     def said() -> bool:
         if missing.is_visible():

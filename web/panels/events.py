@@ -246,7 +246,8 @@ class EventLogWindow:
         panel = gui.add_panel()
         with panel.add_tab("Event log"):
             self._filter = gui.add_dropdown("show", FILTERS, initial_value="all")
-            self._event = gui.add_number("event # to plot", 1, min=1, step=1)
+            newest = events[-1].get("event_id") if events else None
+            self._event = gui.add_number("event # to plot", int(newest or 1), min=1, step=1)
             go = gui.add_button("Plot this event")
             note = gui.add_markdown("")
             close = gui.add_button("Close the event log")
