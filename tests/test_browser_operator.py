@@ -294,6 +294,26 @@ def test_event_log_row_names_the_joints_and_the_peak_force(page, api):
     page.get_by_role("button", name="Close the event log").click()
 
 
+def test_a_hit_no_joint_feels_is_listed_as_not_flagged(page, api):
+    # A frontal chest hit loads no joint of the mounted robot (docs/detector.md).
+    r = api.post("/api/hits", json={"link": "chest_link", "intensity": "hard",
+                                    "direction": [-1.0, 0.0, 0.0]})  # fmt: skip
+    assert r.status_code == 200, r.text
+    hit_id = r.json()["hit_id"]
+
+    def outcome():
+        h = next((h for h in api.get("/api/hits").json() if h["hit_id"] == hit_id), None)
+        return h if h is not None and h.get("flagged") is not None else None
+
+    assert wait_for(outcome, timeout=30, what="the chest hit's outcome")["flagged"] is False
+    _tab(page, "Events")
+    row = page.locator(f"#jg-events tbody[data-hit='{hit_id}'] >> visible=true").first
+    row.wait_for(state="visible", timeout=30_000)
+    text = row.inner_text()
+    assert "not flagged" in text and f"hit #{hit_id} on chest_link" in text, text
+    assert "no joint flagged it" in text
+
+
 def test_planned_contact_is_drawn_in_its_own_colour(page, api):
     _tab(page, "Control")
     page.get_by_text("Planned contact", exact=True).click()
