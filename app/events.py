@@ -105,12 +105,21 @@ class EventLog:
         out: list[dict[str, Any]] = []
         due = float("inf")
         final = self._match_window + _MATCH_MARGIN
+        # Events older than the log's oldest were dropped by the tracker (a replay's
+        # recorded outcomes, of other settings, name events that are not dropped).
+        oldest = self.snapshot[0].get("event_id") if self.snapshot else None
         for h in hits:
             eid = first.get(h.get("hit_id"))
             tc = h.get("t_contact")
+            prev = h.get("event_id")
             if eid is not None:
                 flagged: bool | None = True
-            elif h.get("flagged") is True:  # its event has left the tracker's log
+            elif (
+                h.get("flagged") is True
+                and oldest is not None
+                and prev is not None
+                and (prev < oldest)
+            ):  # its event has left the tracker's log
                 out.append(h)
                 continue
             elif tc is not None and t >= float(tc) + final:

@@ -322,9 +322,13 @@ def test_a_hit_outcome_is_flagged_once_matched_and_unflagged_after_its_window():
     assert [h["flagged"] for h in later] == [True, False, None]
     assert later[0] is first[0]  # unchanged outcome: the same object (no re-record)
     assert log.outcome_due == float("inf")
-    # An event that has left the tracker's log keeps its hit flagged.
-    log.snapshot = ()
+    # An event that has left the tracker's log keeps its hit flagged...
+    log.snapshot = ({"event_id": 7, "hit_id": None},)
     assert log.outcomes(9.0, later)[0]["flagged"] is True
+    # ...but an outcome that came with the hit (a replay's, recorded under other
+    # settings) naming an event still in the log that is not its own is decided anew.
+    log.snapshot = ({"event_id": 1, "hit_id": None},)
+    assert log.outcomes(9.0, later)[0]["flagged"] is False
 
 
 def test_an_event_matched_before_the_newest_hit_was_known_goes_to_that_hit():
