@@ -169,6 +169,8 @@ JSON_SCHEMAS: dict[str, dict[str, Any]] = {
             "t_end": _NUM,
             "peak_force": _NUM,
             "impulse": _NUM,
+            "event_id": {"type": ["integer", "null"]},
+            "flagged": {"type": ["boolean", "null"]},
         },
         "required": ["hit_id", "link"],
     },

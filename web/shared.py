@@ -8,7 +8,6 @@ from typing import Any
 import viser
 
 from .config import ViewerConfig
-from .panels.common import from_user
 from .panels.events import FILTERS, event_table
 from .panels.recording import RecordingIndicator
 from .panels.status import banner_html, health_html, legend_html
@@ -70,8 +69,6 @@ class SharedPanels:
             self._plot_note = gui.add_markdown("")
             self._plots = JointPlots(gui, cfg.plot_points)
         go.on_click(lambda _: self._plot_event_no())
-        self._event_no_auto = True  # "event #" shows the newest event until a viewer types
-        self._event_no.on_update(self._event_no_typed)
         self._pin.on_update(lambda _: self._pin_changed())
         live.on_click(lambda _: self._go_live())
         self.buffer = SignalBuffer(cfg.plot_history, len(self._joints))
@@ -106,16 +103,6 @@ class SharedPanels:
             table = event_table(f.events, f.hits, self._joints, which, contacts=f.contacts)
             self._set("events", self._events, table)
         self._follow(f)
-        self._newest_event_no(f)
-
-    def _event_no_typed(self, event: viser.GuiEvent) -> None:
-        if from_user(event):
-            self._event_no_auto = False
-
-    def _newest_event_no(self, f: ViewFrame) -> None:
-        newest = f.events[-1].get("event_id") if f.events else None
-        if self._event_no_auto and newest is not None and self._event_no.value != newest:
-            self._event_no.value = int(newest)  # type: ignore[misc]  # viser 1.1.1 typing: value setter
 
     def _follow(self, f: ViewFrame) -> None:
         """Point the plots at the newest unplanned event's joint (unless pinned)."""
