@@ -112,14 +112,10 @@ class EventLog:
             eid = first.get(h.get("hit_id"))
             tc = h.get("t_contact")
             prev = h.get("event_id")
+            dropped = oldest is not None and prev is not None and prev < oldest
             if eid is not None:
                 flagged: bool | None = True
-            elif (
-                h.get("flagged") is True
-                and oldest is not None
-                and prev is not None
-                and (prev < oldest)
-            ):  # its event has left the tracker's log
+            elif h.get("flagged") is True and dropped:  # its event has left the log
                 out.append(h)
                 continue
             elif tc is not None and t >= float(tc) + final:

@@ -103,13 +103,16 @@ def event_rows(
     return [r for _, r in timed[:limit]]
 
 
-def _unflagged_rows(hits: Sequence[Mapping[str, Any]], which: str) -> list[tuple[float, str]]:
+def _unflagged(hits: Sequence[Mapping[str, Any]], which: str) -> list[Mapping[str, Any]]:
+    """The hits no joint flagged, where filter `which` shows them."""
     if which not in ("all", "unflagged hit"):
         return []
+    return [h for h in hits if h.get("flagged") is False]
+
+
+def _unflagged_rows(hits: Sequence[Mapping[str, Any]], which: str) -> list[tuple[float, str]]:
     out = []
-    for h in hits:
-        if h.get("flagged") is not False:
-            continue
+    for h in _unflagged(hits, which):
         t = float(h.get("t_contact") or 0.0)
         force = float(h.get("peak_force") or 0.0)
         out.append(
@@ -200,7 +203,7 @@ def event_table(
 ) -> str:
     """The log as a scrollable HTML table (`height`: its CSS max-height)."""
     rows = event_rows(events, hits, joints, which, contacts=contacts)
-    total = sum(1 for ev in events if keep(ev, which)) + len(_unflagged_rows(hits, which))
+    total = sum(1 for ev in events if keep(ev, which)) + len(_unflagged(hits, which))
     if not rows:
         if which == "unflagged hit":
             return "<p id='jg-events-empty'>No hit has gone unflagged.</p>"
