@@ -436,6 +436,13 @@ def test_the_motion_choice_follows_a_motion_started_elsewhere(page, api):
     try:
         assert api.post("/api/motion", json={"name": "wave"}).status_code == 200
         wait_for(lambda: choice.input_value() == "wave", timeout=20, what="wave shown")
+        page.get_by_text("now: wave").wait_for(state="visible", timeout=20_000)
+        # Joint targets take over: the choice keeps "wave", the line says what runs.
+        target = {"targets": {"head_y": 0.1}}
+        assert api.post("/api/motion", json=target).status_code == 200
+        page.get_by_text("now: teleop").wait_for(state="visible", timeout=20_000)
+        assert choice.input_value() == "wave"
     finally:
         assert api.post("/api/motion", json={"name": "idle"}).status_code == 200
     wait_for(lambda: choice.input_value() == "idle", timeout=20, what="idle shown again")
+    page.get_by_text("now: idle").wait_for(state="visible", timeout=20_000)

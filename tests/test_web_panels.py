@@ -11,6 +11,7 @@ import pytest
 
 from detector import DetectorConfig
 from web.colors import PALETTE, STATES, LinkColorer
+from web.panels.controls import motion_now
 from web.panels.events import event_rows, event_table, kind_of
 from web.panels.settings import LABELS, _kind, count_lsb, detector_fields
 from web.panels.status import banner_html, health_html
@@ -321,3 +322,10 @@ def test_a_chart_keeps_its_unit_while_the_signal_stays_readable_in_it(viser_serv
     # 0.1 N·m reads as 100 mN·m; a spike to 0.8 stays in mN·m (800), back to 0.1 too; 12 N·m
     # (12 000 mN·m) changes it, and it then stays N·m down to 0.3 but not to 1 mN·m.
     assert units == ["mN·m", "mN·m", "mN·m", "N·m", "N·m", "mN·m"]
+
+
+def test_the_motion_line_says_when_joint_targets_hold_the_robot():
+    assert motion_now("wave") == "**now:** wave"
+    assert "holds the last joint targets" in motion_now("teleop")
+    assert "cleared stop" in motion_now("teleop")
+    assert motion_now(None) == "**now:** —"

@@ -21,6 +21,16 @@ POLICIES = ("monitor", "hold", "stop")  # fallback when the backend does not lis
 DEFAULT_MOTIONS: tuple[str, ...] = get_args(MotionName)
 
 
+def motion_now(motion: str | None) -> str:
+    """What the robot is doing, under the motion choice: the choice is what *Run this
+    motion* starts and keeps its value when joint targets or a cleared stop take over."""
+    if motion is None:
+        return "**now:** —"
+    if motion == "teleop":
+        return "**now:** teleop (holds the last joint targets: sliders, API or a cleared stop)"
+    return f"**now:** {motion}"
+
+
 def parse_joints(text: str, joints: Sequence[JointMeta]) -> list[int]:
     """Joint IDs from "13, 11, r_arm_wr_y" (IDs or names); ValueError names the bad item."""
     by_name = {j.name: j.id for j in joints}
@@ -146,6 +156,7 @@ class ControlPanel:
 
         first = current_motion if current_motion in motions else motions[0]
         self.motion = gui.add_dropdown("motion", tuple(motions), initial_value=first)
+        self.motion_now = gui.add_markdown(motion_now(current_motion))
         self.run_motion = gui.add_button("Run this motion", hint="refused while a stop is latched")
 
         def run_motion(_: viser.GuiEvent) -> None:
@@ -211,7 +222,8 @@ class ControlPanel:
 
     def show_motion(self, motion: str | None) -> None:
         """The motion running now, however it was started (a preset's name; others, such
-        as teleoperated targets, leave the choice as it is)."""
+        as teleoperated targets, leave the choice as it is; the line under it says)."""
+        self.motion_now.content = motion_now(motion)
         if motion in self.motion.options:
             self.motion.value = motion  # type: ignore[misc]  # viser 1.1.1 typing: value setter
 
