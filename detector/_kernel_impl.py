@@ -216,8 +216,9 @@ def _cached_stats(hist, j, a, m, h, cmed, cmad, work, emed, emad, reuse, store):
     in `emed`, `emad` (n, cap, h) by the window's first column and length; `reuse`: read
     the left ends from there (every cycle since they were stored took this path)."""
     cap = emed.shape[1]
-    work[MED, h : m - h] = cmed[j, a + h : a + m - h]
-    work[MAD, h : m - h] = cmad[j, a + h : a + m - h]
+    wmed, wmad, cm, ca = work[MED], work[MAD], cmed[j], cmad[j]
+    for i in range(h, m - h):  # a loop: a slice assignment broadcasts, index by index
+        wmed[i], wmad[i] = cm[a + i], ca[a + i]
     if reuse:
         col = _ring(a, cap)
         for i in range(h):
