@@ -1,15 +1,15 @@
-"""Instructions per joint-sample of a batch `detect`, counted exactly (valgrind).
+"""Instructions per joint-sample of a batch `detect`, counted with valgrind.
 
-    python -m bench.instructions [--update sliding block] [--joints 29] [--cycles 3000]
+    python -m bench.instructions [--update sliding block] [--joints 29] [--cycles 30000]
 
 Time on a shared machine varies by 2× from one minute to the next; an instruction
-count does not. For each update mode this runs `detect` (one thread, window 20,
+count hardly does. For each update mode this runs `detect` (one thread, window 20,
 Hampel 9, the benchmark's synthetic signals) under `valgrind --tool=cachegrind` twice,
 over 100 and over 100 + `--cycles` cycles of the same data, and prints the difference
 per joint-sample: the kernel's instructions and whatever else grows with the data,
-nothing of start-up. On this machine the kernel runs near the core's instruction
-throughput (docs/detector.md, "Where the time goes"), so fewer instructions is less
-time, give or take mispredicted branches.
+not the start-up (the same within about 0.5 % from run to run). On this machine the
+kernel runs near the core's instruction throughput (docs/detector.md, "Where the time
+goes"), so fewer instructions is less time, give or take mispredicted branches.
 
 valgrind reports a different processor than the host's, so numba compiles the kernel
 for that one: once, outside valgrind (`NUMBA_CPU_NAME` and `NUMBA_CPU_FEATURES` set to
@@ -92,13 +92,15 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--update", nargs="+", default=["sliding", "block"])
     ap.add_argument("--joints", type=int, default=29)
-    ap.add_argument("--cycles", type=int, default=3000, help="cycles counted beyond the first 100")
+    ap.add_argument("--cycles", type=int, default=30000, help="cycles counted beyond the first 100")
     args = ap.parse_args(argv)
     if shutil.which("valgrind") is None:
         print("bench.instructions needs valgrind (apt install valgrind)", file=sys.stderr)
         return 2
     root = str(Path(__file__).resolve().parents[1])
-    env = {**os.environ, **valgrind_cpu()}
+    # The start-up of two processes differs by up to 0.5 % of its 3.7 G instructions (its
+    # hashing, the caches it loads): `--cycles` makes the difference a small part of it.
+    env = {**os.environ, **valgrind_cpu(), "PYTHONHASHSEED": "0"}
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [root, env.get("PYTHONPATH")]))
     # Compile (or load) the kernel for valgrind's processor natively: under valgrind a
     # compile takes minutes.
