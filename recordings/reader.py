@@ -43,6 +43,12 @@ def read_recording(path: str | Path) -> Recording:
     raw = read_raw(path)
     p = raw.path
     how = "damaged" if raw.finished else "cut short"  # a finished file's end is intact
+    lost_channels = (
+        f"{raw.orphans} messages of channels defined in damaged bytes dropped "
+        f"({raw.damaged[0] if raw.damaged else raw.cut})"
+    )
+    if not raw.messages.get(S.TOPIC_STATES) and raw.orphans:
+        raise RecordingError(p, f"no {S.TOPIC_STATES} message read: {lost_channels}")
     if not raw.complete and not raw.messages.get(S.TOPIC_STATES):
         raise RecordingError(p, f"{how} before any {S.TOPIC_STATES} message ({raw.cut})")
     if S.METADATA_SESSION not in raw.metadata and S.TOPIC_DETECTOR not in raw.encodings:
@@ -57,8 +63,11 @@ def read_recording(path: str | Path) -> Recording:
     if raw.damaged:
         which = "; ".join(raw.damaged[:3]) + (" ..." if len(raw.damaged) > 3 else "")
         notes.append(
-            f"damaged file: {len(raw.damaged)} chunk(s) unreadable, their messages lost ({which})"
+            f"damaged file: {len(raw.damaged)} damaged part(s) skipped, their messages lost"
+            f" ({which})"
         )
+    if raw.orphans:
+        notes.append(f"damaged file: {lost_channels}")
     if "recovery" in raw.metadata:
         rec = raw.metadata["recovery"]
         notes.append(f"recovered from {rec.get('from', '?')} (cut: {rec.get('cut') or 'none'})")

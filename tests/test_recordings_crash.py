@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -174,7 +175,7 @@ def test_a_damaged_chunk_is_skipped_and_named_not_taken_for_a_cut(tmp_path):
     rec = read_recording(path)
     assert 0 < rec.n_cycles < 399 and rec.t[-1] == pytest.approx(399 * 0.008)  # read past it
     note = next(n for n in rec.notes if "damaged" in n)
-    assert "1 chunk(s) unreadable" in note and str(mid.chunk_start_offset) in note
+    assert "1 damaged part(s) skipped" in note and str(mid.chunk_start_offset) in note
     assert not any("unfinished" in n for n in rec.notes)
 
 
@@ -233,3 +234,54 @@ def test_recover_refuses_an_output_it_cannot_write_before_reading(tmp_path, caps
         err = capsys.readouterr().err
         assert str(out) in err and "Traceback" not in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ok.mcap"]
+
+
+def _chunks(path: Path) -> list:
+    from mcap.reader import make_reader
+
+    with path.open("rb") as f:
+        return list(make_reader(f).get_summary().chunk_indexes)
+
+
+@pytest.mark.parametrize("where", ["first", "middle"])
+@pytest.mark.parametrize("finished", [True, False])
+def test_a_broken_frame_loses_only_its_chunk(tmp_path, where, finished):
+    """A chunk whose length field is garbage (framing, not data): the read goes on from
+    the next intact chunk, from the summary's index in a finished file, else by search."""
+    path = _ours(tmp_path / "f.mcap", [_state(k) for k in range(1, 400)], chunk_size=4096)
+    chunks = _chunks(path)
+    assert len(chunks) >= 4
+    bad = chunks[0] if where == "first" else chunks[len(chunks) // 2]
+    data = bytearray(path.read_bytes())
+    if not finished:  # a killed writer's file: no data end, no summary
+        last = chunks[-1]
+        data = data[: last.chunk_start_offset + last.chunk_length]
+    # The record's length (after its opcode): past the file's end, or into its middle.
+    length = 2**40 if where == "middle" else bad.chunk_length // 3
+    struct.pack_into("<Q", data, bad.chunk_start_offset + 1, length)
+    path.write_bytes(bytes(data))
+    if where == "first" and not finished:  # the channels were defined in the damaged chunk
+        with pytest.raises(RecordingError, match=r"messages of channels defined in damaged"):
+            read_recording(path)
+        return
+    rec = read_recording(path)
+    assert rec.t[-1] == pytest.approx(399 * 0.008)  # read past the damage to the end
+    assert rec.t[0] == pytest.approx(0.008) or where == "first"
+    lost = 399 - rec.n_cycles
+    assert 0 < lost < 399 // 3
+    note = next(n for n in rec.notes if "damaged file:" in n)
+    assert "damaged part(s) skipped" in note and f"at byte {bad.chunk_start_offset}" in note
+    assert not any("read up to the damage" in n for n in rec.notes)
+    assert any("unfinished" in n for n in rec.notes) == (not finished)  # the killed writer
+
+
+def test_a_file_broken_after_its_last_chunk_still_reads_every_message(tmp_path):
+    path = _ours(tmp_path / "g.mcap", [_state(k) for k in range(1, 200)], chunk_size=4096)
+    last = _chunks(path)[-1]
+    data = bytearray(path.read_bytes())
+    end = last.chunk_start_offset + last.chunk_length  # the message indexes, data end, summary
+    data[end : end + 9] = b"\xff" * 9
+    path.write_bytes(bytes(data))
+    rec = read_recording(path)
+    assert rec.n_cycles == 199
+    assert any("read up to the damage" in n for n in rec.notes)  # no data-end record read
