@@ -1,12 +1,13 @@
 """Collision events of the session: the detector's `EventTracker` plus matching to known hits.
 
 An event is matched to the latest hit whose first contact `t_contact` lies at
-most one control cycle after the event's start or one of its joints' first
-flags, and at most `match_window` s before it.
+most one control cycle after the event's start, and at most `match_window` s before
+it; failing that, the same for one of its joints' first flags.
 """
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -16,6 +17,7 @@ if TYPE_CHECKING:
 __all__ = ["EventLog"]
 
 _MATCH_MARGIN = 0.5  # s: a hit's ground truth reaches the session within this after contact
+_COVER_LOOKBACK = 16  # events that opened before a contact and may still be open at it
 
 
 class EventLog:
@@ -93,7 +95,8 @@ class EventLog:
 
     def outcomes(self, t: float, hits: Sequence[dict[str, Any]]) -> tuple[dict[str, Any], ...]:
         """`hits` (as `refresh` saw them) with `event_id`, the first event matched to the
-        hit or None, and `flagged`: True once an event matched it; False once its
+        hit (else the first one open at its contact: hits in quick succession share one
+        event) or None, and `flagged`: True once there is such an event; False once its
         matching window has passed without one (a hit no joint flagged: e.g. a frontal
         chest hit on the mounted robot, which loads no joint); None before that, or
         without contact. A hit whose outcome is unchanged is passed on as it came."""
@@ -108,9 +111,14 @@ class EventLog:
         # Events older than the log's oldest were dropped by the tracker (a replay's
         # recorded outcomes, of other settings, name events that are not dropped).
         oldest = self.snapshot[0].get("event_id") if self.snapshot else None
+        events = self._tracker.events  # in the order they opened
+        starts = [ev.t_start for ev in events]
         for h in hits:
             eid = first.get(h.get("hit_id"))
             tc = h.get("t_contact")
+            if eid is None and tc is not None:
+                cover = self._covering(events, starts, float(tc))
+                eid = None if cover is None else cover.event_id
             prev = h.get("event_id")
             dropped = oldest is not None and prev is not None and prev < oldest
             if eid is not None:
@@ -131,10 +139,30 @@ class EventLog:
         return tuple(out)
 
     def _match(self, ev: Any, contacts: list[tuple[float, int]]) -> int | None:
-        times = [ev.t_start, *(j.t_first for j in ev.joints)]
-        best = None
-        for t_contact, hid in contacts:
-            lo, hi = t_contact - self._dt, t_contact + self._match_window
-            if any(lo <= t <= hi for t in times):
-                best = hid  # contacts are sorted: the latest matching hit wins
-        return best
+        """The latest hit that can have started `ev`; else (an event already open before
+        the hit that explains its later joints) the latest that matches a joint's first
+        flag. Without the preference, hits in quick succession during one long event
+        took it from the hit that opened it."""
+        for times in ([ev.t_start], [j.t_first for j in ev.joints]):
+            best = None
+            for t_contact, hid in contacts:
+                lo, hi = t_contact - self._dt, t_contact + self._match_window
+                if any(lo <= t <= hi for t in times):
+                    best = hid  # contacts are sorted: the latest matching hit wins
+            if best is not None:
+                return best
+        return None
+
+    def _covering(self, events: Sequence[Any], starts: list[float], t_contact: float) -> Any:
+        """The earliest of the events that opened last before `t_contact` (`starts`: their
+        `t_start`, in order) still open at it: a hit that lands while an event another hit
+        opened is open is felt by joints already flagged (it cannot open an event of its
+        own). Any open event counts: which joints a hit loads is not known here. Looks
+        back over at most `_COVER_LOOKBACK` events: the loop calls this for every hit."""
+        found = None
+        last = bisect.bisect_right(starts, t_contact) - 1
+        for i in range(last, max(-1, last - _COVER_LOOKBACK), -1):
+            ev = events[i]
+            if ev.t_end is None or ev.t_end >= t_contact:
+                found = ev
+        return found

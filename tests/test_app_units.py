@@ -331,6 +331,32 @@ def test_a_hit_outcome_is_flagged_once_matched_and_unflagged_after_its_window():
     assert log.outcomes(9.0, later)[0]["flagged"] is False
 
 
+def test_hits_in_quick_succession_share_the_event_the_first_one_opened():
+    """Hits 0.25 s apart on one link during one long event (joints first flag over the
+    first second): the event is the first hit's, and every hit is flagged."""
+    from app.events import EventLog
+
+    log = EventLog([0, 1, 2], {}, match_window=1.0, dt=0.008)
+    contacts = [1.0 + 0.25 * k for k in range(8)]
+    t = 0.0
+    while t < 4.0:
+        flags = np.array([1.004 <= t < 3.0, 1.3 <= t < 3.0, 1.9 <= t < 3.0])
+        out = types.SimpleNamespace(
+            collision=flags, conditions=np.tile(flags[:, None], 3), residual_flag=np.zeros(3, bool)
+        )
+        log.update(t, out)
+        t = round(t + 0.008, 6)
+    hits = [{"hit_id": k + 1, "link": "a", "t_contact": tc} for k, tc in enumerate(contacts)]
+    log.refresh(4.0, hits)
+    assert [e["hit_id"] for e in log.snapshot] == [1]  # not the hit of a later first flag
+    outcomes = log.outcomes(4.0, hits)
+    assert [h["flagged"] for h in outcomes] == [True] * 8
+    assert {h["event_id"] for h in outcomes} == {log.snapshot[0]["event_id"]}
+    # A hit after the event closed is not covered by it.
+    late = {"hit_id": 9, "link": "a", "t_contact": 3.2}
+    assert log.outcomes(5.0, [late])[0]["flagged"] is False
+
+
 def test_an_event_matched_before_the_newest_hit_was_known_goes_to_that_hit():
     log = _event_log_with_one_event(t_flag=2.0)
     older = {"hit_id": 1, "link": "a", "t_contact": 1.5}

@@ -103,6 +103,16 @@ def event_rows(
     return [r for _, r in timed[:limit]]
 
 
+def _why_unflagged(link: str) -> str:
+    """The likely reason a hit on `link` went unflagged, for the links where one is known."""
+    if "chest" in link or "torso" in link or "body" in link:
+        return (
+            " <span style='color:#777'>A force with no moment about any joint (a frontal "
+            "chest hit on the mounted robot) loads none of them.</span>"
+        )
+    return ""
+
+
 def _unflagged(hits: Sequence[Mapping[str, Any]], which: str) -> list[Mapping[str, Any]]:
     """The hits no joint flagged, where filter `which` shows them."""
     if which not in ("all", "unflagged hit"):
@@ -123,9 +133,7 @@ def _unflagged_rows(hits: Sequence[Mapping[str, Any]], which: str) -> list[tuple
                 "<td><span class='miss'>not flagged</span></td><td class='n'></td></tr>"
                 f"<tr><td></td><td colspan='3'>hit #{h.get('hit_id')} on "
                 f"{html.escape(str(h.get('link')))}, peak force {force:.0f} N: no joint "
-                "flagged it. <span style='color:#777'>A force with no moment about any "
-                "joint (a frontal chest hit on the mounted robot) loads none of them."
-                "</span></td></tr></tbody>",
+                f"flagged it.{_why_unflagged(str(h.get('link')))}</td></tr></tbody>",
             )
         )
     return out
