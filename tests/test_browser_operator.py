@@ -19,7 +19,7 @@ import playwright.sync_api as playwright_api
 import pytest
 from chromium_check import require_chromium
 from polling import wait_for
-from test_browser_view import Scene, dismiss_notifications, shot
+from test_browser_view import Scene, dismiss_notifications, shot, text_input
 
 from app.testing import ServerProcess, launch_chromium
 from sim.robot import detector_calibration
@@ -317,9 +317,7 @@ def test_a_hit_no_joint_feels_is_listed_as_not_flagged(page, api):
 def test_planned_contact_is_drawn_in_its_own_colour(page, api):
     _tab(page, "Control")
     page.get_by_text("Planned contact", exact=True).click()
-    # viser's text input has no id for its label: find it next to the label.
-    label = "//label[normalize-space()='joints (e.g. 13, r_arm_wr_p)']"
-    field = page.locator(f"xpath={label}/ancestor::div[.//input][1]//input").first
+    field = text_input(page, "joints (e.g. 13, r_arm_wr_p)")
     assert field.input_value() == ""  # no pre-filled joints to declare by accident
     field.fill("r_arm_sh_p2")
     dur = page.get_by_label("duration (s)")
@@ -374,10 +372,29 @@ def test_the_papers_preset_is_one_click_away_and_back(page, api):
         api.put("/api/config", json={"preset": "startup"})
 
 
+@pytest.mark.parametrize(
+    ("typed", "problem"),
+    [("1e9", "got 1000000000"), ("2.5", "whole number"), ("abc", "not a number")],
+)
+def test_a_typed_setting_is_applied_as_typed_or_refused_naming_it(page, api, typed, problem):
+    """viser's number input turned "1e9" into 19 and applied it: the panel's text
+    inputs send what was typed, and a refusal quotes it."""
+    _tab(page, "Settings")
+    before = api.get("/api/config").json()
+    field = text_input(page, "threshold window m (samples)")
+    field.fill(typed)
+    field.press("Tab")
+    alert = page.get_by_role("alert").filter(has_text=problem)
+    alert.first.wait_for(state="visible", timeout=30_000)
+    assert "window" in alert.first.inner_text()
+    wait_for(lambda: field.input_value() == str(before["window"]), timeout=20, what="reverted")
+    assert api.get("/api/config").json()["window"] == before["window"]
+
+
 def test_refused_settings_revert_in_the_page(page, api):
     _tab(page, "Settings")
     before = api.get("/api/config").json()
-    field = page.get_by_label("Hampel window Ws (samples)")
+    field = text_input(page, "Hampel window Ws (samples)")
     field.fill("8")  # must be odd
     field.press("Tab")
     alert = page.get_by_role("alert").filter(has_text="hampel_window")

@@ -140,6 +140,13 @@ def test_page_loads_and_draws_the_robot(page, api):
     wait_for(drawn, timeout=40, every=0.5, what="the robot drawn in the canvas")
 
 
+def text_input(page: playwright_api.Page, label: str) -> playwright_api.Locator:
+    """The text input labelled `label` (viser's text inputs give their label no `for`, so
+    `get_by_label` cannot find them: the input next to the label)."""
+    xpath = f"//label[normalize-space()={label!r}]/ancestor::div[.//input][1]//input"
+    return page.locator(f"xpath={xpath}").first
+
+
 def dismiss_notifications(page) -> None:
     """Close every toast (they stack over the top-left of the canvas, where the
     right arm is drawn) and wait until none is left."""
@@ -239,7 +246,7 @@ def test_unlock_then_click_hits_the_link_and_it_turns_red(page, api):
 def test_settings_change_in_the_panel_reaches_the_detector(page, api):
     assert api.get("/api/config").json()["window"] != 30
     page.get_by_role("tab", name="Settings").click()
-    field = page.get_by_label("threshold window m (samples)", exact=True)
+    field = text_input(page, "threshold window m (samples)")
     field.fill("30")
     field.press("Tab")
     try:
@@ -254,7 +261,7 @@ def test_settings_change_in_the_panel_reaches_the_detector(page, api):
 
 def test_a_refused_setting_is_shown_and_changes_nothing(page, api):
     before = api.get("/api/config").json()
-    field = page.get_by_label("Hampel window Ws (samples)", exact=True)
+    field = text_input(page, "Hampel window Ws (samples)")
     field.fill("8")  # must be odd
     field.press("Tab")
     wait_for(lambda: page.get_by_text("refused").first.is_visible(), timeout=20, what="the refusal")

@@ -4,6 +4,7 @@ the stop banner, loop health, link colours and the settings panel's field discov
 from __future__ import annotations
 
 import dataclasses
+import re
 from typing import Literal, get_args
 
 import numpy as np
@@ -265,8 +266,35 @@ def test_decimal_settings_keep_their_decimals_in_the_panel(viser_server):
     panel.sync(cfg, force=True)
     shown = {k: panel.settings[k].read() for k in ("residual_adaptive_window", "grace", "window")}
     assert shown == {"residual_adaptive_window": 0.5, "grace": 0.15, "window": 20}
-    panel.settings["residual_adaptive_floor"].widgets[0].value = 0.25  # as typed
+    panel.settings["residual_adaptive_floor"].widgets[0].value = "0.25"  # as typed
     assert panel.settings["residual_adaptive_floor"].read() == 0.25
+    assert panel.settings["window"].widgets[0].value == "20"
+    assert panel.settings["scale"].read() == list(DetectorConfig(residual_adaptive=3.0).scale)
+
+
+@pytest.mark.parametrize(
+    ("typed", "kind", "value"),
+    [("20", "int", 20), (" 25 ", "int", 25), ("1e2", "int", 100), ("1e9", "int", 10**9),
+     ("0.25", "float", 0.25), ("1e-3", "float", 0.001), ("3", "float", 3.0)],
+)  # fmt: skip
+def test_a_typed_number_is_read_as_typed(typed, kind, value):
+    from web.panels.settings import parse_number
+
+    got = parse_number(typed, kind)
+    assert got == value and type(got) is type(value)
+
+
+@pytest.mark.parametrize(
+    ("typed", "kind", "problem"),
+    [("2.5", "int", "whole number, got '2.5'"), ("2.5.5", "float", "'2.5.5' is not a number"),
+     ("abc", "float", "'abc' is not a number"), ("NaN", "float", "finite number, got 'NaN'"),
+     ("1e400", "float", "finite number"), ("", "int", "empty")],
+)  # fmt: skip
+def test_a_typed_non_number_is_refused_naming_what_was_typed(typed, kind, problem):
+    from web.panels.settings import parse_number
+
+    with pytest.raises(ValueError, match=re.escape(problem)):
+        parse_number(typed, kind)
 
 
 def test_a_zero_outlier_limit_is_warned_of_beside_its_input(viser_server):

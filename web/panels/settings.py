@@ -2,8 +2,9 @@
 
 The inputs follow `detector.DetectorConfig`'s fields and types (`dataclasses.fields`,
 `typing.get_type_hints`): a `Literal` field is a dropdown of its options, a number a
-number input, a 3-tuple one input per condition. `LABELS` gives known fields a human
-label, unit and hint; a field it does not know still appears, labelled from its name.
+text input parsed here (`parse_number`), a 3-tuple one input per condition. `LABELS`
+gives known fields a human label, unit and hint; a field it does not know still
+appears, labelled from its name.
 The floor of the two position conditions is entered in encoder counts (rad beside it).
 """
 
@@ -24,7 +25,7 @@ from .common import Guard, from_user
 
 CONDITIONS = ("C1 position change", "C2 tracking error", "C3 torque slope")
 READ_ONLY = ("dt",)
-DEBOUNCE_S = 0.5  # number inputs report every keystroke: apply once typing pauses
+DEBOUNCE_S = 0.5  # text inputs report every keystroke: apply once typing pauses
 
 
 @dataclass(frozen=True)
@@ -34,41 +35,40 @@ class Label:
     label: str
     unit: str | tuple[str, str, str] = ""
     hint: str = ""
-    step: float | None = None
 
 
 LABELS: dict[str, Label] = {
-    "window": Label("threshold window m", "samples", "Δt = m·dt of history per threshold", 1),
-    "hampel_window": Label("Hampel window Ws", "samples", "odd; the outlier filter's span", 1),
-    "n_sigmas": Label("Hampel outlier limit", "× scaled MAD", "larger: fewer outliers", 0.1),
+    "window": Label("threshold window m", "samples", "Δt = m·dt of history per threshold"),
+    "hampel_window": Label("Hampel window Ws", "samples", "odd; the outlier filter's span"),
+    "n_sigmas": Label("Hampel outlier limit", "× scaled MAD", "larger: fewer outliers"),
     "fill": Label("outlier replacement", "", "linear: interpolate · clip: clamp"),
     "update": Label("threshold update", "", "block: every m cycles · sliding: every cycle"),
     "fusion": Label("condition fusion", "", "how C1-C3 give the collision flag"),
-    "scale": Label("threshold scale", ("×", "×", "×"), "threshold = scale · window value", 0.05),
-    "floor": Label("threshold floor", ("counts", "counts", "N·m/s"), "lower bound", 0.5),
+    "scale": Label("threshold scale", ("×", "×", "×"), "threshold = scale · window value"),
+    "floor": Label("threshold floor", ("counts", "counts", "N·m/s"), "lower bound"),
     "condition1": Label("C1 watches", "", "position (paper) · tracking: Δ(Pc − Pd)"),
-    "grace": Label("grace after a commanded change", "s", "0 = off (paper)", 0.01),
-    "grace_jerk": Label("commanded change", "rad/s²", "jump of commanded acceleration", 0.5),
+    "grace": Label("grace after a commanded change", "s", "0 = off (paper)"),
+    "grace_jerk": Label("commanded change", "rad/s²", "jump of commanded acceleration"),
     "grace_trigger": Label(
         "grace starts on",
         "",
         "jerk: a commanded acceleration jump · jerk+start: or a start from rest",
     ),
-    "grace_scale": Label("thresholds in a grace", "×", "every joint, while any is in grace", 0.1),
+    "grace_scale": Label("thresholds in a grace", "×", "every joint, while any is in grace"),
     "mode": Label("detection mode", "", "conditions (paper) · residual · either · both"),
-    "residual_gain": Label("residual observer gain K", "1/s", "bandwidth", 1),
-    "residual_margin": Label("residual margin", "× threshold", "flag iff |r| > margin·thr", 0.1),
-    "residual_median": Label("residual glitch median", "samples", "odd, 1 = off", 2),
+    "residual_gain": Label("residual observer gain K", "1/s", "bandwidth"),
+    "residual_margin": Label("residual margin", "× threshold", "flag iff |r| > margin·thr"),
+    "residual_median": Label("residual glitch median", "samples", "odd, 1 = off"),
     "residual_adaptive": Label(
-        "adaptive residual limit", "× recent |r|", "0 = off; never above margin·thr", 0.5
+        "adaptive residual limit", "× recent |r|", "0 = off; never above margin·thr"
     ),
-    "residual_adaptive_window": Label("adaptive limit history", "s", "recent = this long", 0.1),
-    "residual_adaptive_floor": Label("adaptive limit floor", "N·m", "lowest limit", 0.05),
+    "residual_adaptive_window": Label("adaptive limit history", "s", "recent = this long"),
+    "residual_adaptive_floor": Label("adaptive limit floor", "N·m", "lowest limit"),
     "residual_adaptive_guard": Label(
-        "adaptive limit guard", "s", "newest residual left out of 'recent'", 0.008
+        "adaptive limit guard", "s", "newest residual left out of 'recent'"
     ),
     "policy": Label("reaction policy", "", "monitor · hold the hit chain · stop everything"),
-    "hold_time": Label("hold time", "s", "a chain holds this long after its last flag", 0.1),
+    "hold_time": Label("hold time", "s", "a chain holds this long after its last flag"),
 }
 #: Choices that make (nearly) every joint flag: warn beside them.
 WARNINGS: dict[tuple[str, str], str] = {
@@ -196,15 +196,19 @@ class SettingsPanel:
                 key, [h], lambda v: setattr(h, "value", str(v)), lambda: h.value
             )
         elif kind in ("int", "float"):
-            step = lab.step or (1 if kind == "int" else 0.1)
-            # viser keeps the initial value's type: an int 0 would round every later value.
-            num = gui.add_number(text, 0 if kind == "int" else 0.0, step=step, hint=hint)
-            num.on_update(lambda ev: self._changed(ev, key))
+            # A text input, parsed here: viser's number input drops what it cannot parse
+            # ("1e9" arrives as 19) and rounds to its step, and a live monitor must never
+            # apply a value other than the one typed.
+            number: Literal["int", "float"] = "int" if kind == "int" else "float"
+            field = gui.add_text(text, "", hint=hint)
+            field.on_update(lambda ev: self._changed(ev, key))
             if any(k == key for k, _ in WARNINGS):
                 self._warn[key] = gui.add_html("", visible=False)
-            conv = (lambda v: int(v) if float(v).is_integer() else v) if kind == "int" else float
             self.settings[key] = _Setting(
-                key, [num], lambda v: setattr(num, "value", v), lambda: conv(num.value)
+                key,
+                [field],
+                lambda v: setattr(field, "value", show_number(v)),
+                lambda: parse_number(field.value, number),
             )
         elif kind == "bool":
             box = gui.add_checkbox(text, False, hint=hint)
@@ -223,12 +227,8 @@ class SettingsPanel:
         hs = []
         for k, cond in enumerate(CONDITIONS):
             u = units[k]
-            h = self._gui.add_number(
-                f"{lab.label} · {cond} ({u})" if u else f"{lab.label} · {cond}",
-                0.0,
-                min=0.0,
-                step=lab.step or 0.01,
-                hint=hint,
+            h = self._gui.add_text(
+                f"{lab.label} · {cond} ({u})" if u else f"{lab.label} · {cond}", "", hint=hint
             )
             h.on_update(lambda ev: self._changed(ev, key))
             hs.append(h)
@@ -240,7 +240,7 @@ class SettingsPanel:
 
         def show(v: Sequence[float]) -> None:
             for k, h in enumerate(hs):
-                h.value = round(float(v[k]) / factor(k), 4)  # type: ignore[misc]  # viser 1.1.1 typing: value setter
+                h.value = show_number(round(float(v[k]) / factor(k), 4))  # type: ignore[misc]  # viser 1.1.1 typing: value setter
             if note is not None:
                 rad = [float(v[k]) for k in range(2)]
                 note.content = (
@@ -249,7 +249,7 @@ class SettingsPanel:
                 )
 
         def read() -> list[float]:
-            return [float(h.value) * factor(k) for k, h in enumerate(hs)]
+            return [float(parse_number(h.value, "float")) * factor(k) for k, h in enumerate(hs)]
 
         self.settings[key] = _Setting(key, hs, show, read)
 
@@ -257,12 +257,8 @@ class SettingsPanel:
     def _changed(self, event: viser.GuiEvent, key: str) -> None:
         if not from_user(event):
             return
-        try:
-            value = self.settings[key].read()
-        except (TypeError, ValueError):
-            return
-        with self._lock:
-            self._pending[key] = value
+        with self._lock:  # read when typing pauses: "1e" is on the way to "1e-3"
+            self._pending[key] = None
             if self._timer is not None:
                 self._timer.cancel()
             self._timer = threading.Timer(DEBOUNCE_S, self._apply)
@@ -271,7 +267,17 @@ class SettingsPanel:
 
     def _apply(self) -> None:
         with self._lock:
-            changes, self._pending = self._pending, {}
+            keys, self._pending = list(self._pending), {}
+        changes: dict[str, Any] = {}
+        for key in keys:
+            s = self.settings[key]
+            try:
+                changes[key] = s.read()
+            except ValueError as e:
+                typed = ", ".join(repr(str(h.value)) for h in s.widgets)
+                self._guard(
+                    f"Settings ({key}={typed})", _refuse(f"{key}: {e}"), on_error=self._revert
+                )
         if changes:
             what = "Settings (" + ", ".join(f"{k}={_short(v)}" for k, v in changes.items()) + ")"
             self._guard(what, lambda: self._backend.set_config(changes), on_error=self._revert)
@@ -332,6 +338,39 @@ class SettingsPanel:
         with self._lock:
             if self._timer is not None:
                 self._timer.cancel()
+
+
+def parse_number(text: str, kind: Literal["int", "float"]) -> int | float:
+    """The number typed in a setting's text input. ValueError naming what was typed for
+    anything else: no number, not finite, or not whole where the setting counts."""
+    t = str(text).strip()
+    if not t:
+        raise ValueError("empty: type a number")
+    try:
+        x = float(t)
+    except ValueError:
+        raise ValueError(f"{t!r} is not a number") from None
+    if not math.isfinite(x):
+        raise ValueError(f"must be a finite number, got {t!r}")
+    if kind == "int":
+        if not x.is_integer():
+            raise ValueError(f"must be a whole number, got {t!r}")
+        return int(x)
+    return x
+
+
+def show_number(v: Any) -> str:
+    """A setting's value as its text input shows it (floats in their shortest exact form)."""
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise TypeError(f"not a number: {v!r}")
+    return str(v) if isinstance(v, int) else repr(float(v))
+
+
+def _refuse(message: str) -> Callable[[], None]:
+    def refuse() -> None:
+        raise ValueError(message)
+
+    return refuse
 
 
 def _short(v: Any) -> str:
