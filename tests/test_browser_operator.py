@@ -320,7 +320,7 @@ def test_planned_contact_is_drawn_in_its_own_colour(page, api):
     field = text_input(page, "joints (e.g. 13, r_arm_wr_p)")
     assert field.input_value() == ""  # no pre-filled joints to declare by accident
     field.fill("r_arm_sh_p2")
-    dur = page.get_by_label("duration (s)")
+    dur = text_input(page, "duration (s)")
     dur.fill("600")
     dur.press("Tab")
     page.get_by_role("button", name="Declare expected contact").click()

@@ -278,7 +278,7 @@ def test_decimal_settings_keep_their_decimals_in_the_panel(viser_server):
      ("0.25", "float", 0.25), ("1e-3", "float", 0.001), ("3", "float", 3.0)],
 )  # fmt: skip
 def test_a_typed_number_is_read_as_typed(typed, kind, value):
-    from web.panels.settings import parse_number
+    from web.panels.common import parse_number
 
     got = parse_number(typed, kind)
     assert got == value and type(got) is type(value)
@@ -291,7 +291,7 @@ def test_a_typed_number_is_read_as_typed(typed, kind, value):
      ("1e400", "float", "finite number"), ("", "int", "empty")],
 )  # fmt: skip
 def test_a_typed_non_number_is_refused_naming_what_was_typed(typed, kind, problem):
-    from web.panels.settings import parse_number
+    from web.panels.common import parse_number
 
     with pytest.raises(ValueError, match=re.escape(problem)):
         parse_number(typed, kind)

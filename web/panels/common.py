@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Literal
 
 import viser
 
@@ -83,3 +84,29 @@ def from_user(event: viser.GuiEvent) -> bool:
     """True for a change made in a browser (assignments from the server have
     no client and must not echo back as commands)."""
     return event.client_id is not None
+
+
+def parse_number(text: str, kind: Literal["int", "float"]) -> int | float:
+    """The number typed in a setting's text input. ValueError naming what was typed for
+    anything else: no number, not finite, or not whole where the setting counts."""
+    t = str(text).strip()
+    if not t:
+        raise ValueError("empty: type a number")
+    try:
+        x = float(t)
+    except ValueError:
+        raise ValueError(f"{t!r} is not a number") from None
+    if not math.isfinite(x):
+        raise ValueError(f"must be a finite number, got {t!r}")
+    if kind == "int":
+        if not x.is_integer():
+            raise ValueError(f"must be a whole number, got {t!r}")
+        return int(x)
+    return x
+
+
+def show_number(v: Any) -> str:
+    """A setting's value as its text input shows it (floats in their shortest exact form)."""
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise TypeError(f"not a number: {v!r}")
+    return str(v) if isinstance(v, int) else repr(float(v))

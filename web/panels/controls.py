@@ -14,7 +14,7 @@ from sim import Intensity
 from sim.config import MotionName
 
 from ..protocol import JointMeta, MonitorBackend
-from .common import Guard, from_user
+from .common import Guard, from_user, parse_number
 
 INTENSITIES: tuple[str, ...] = get_args(Intensity)  # the simulator's mallet presets
 POLICIES = ("monitor", "hold", "stop")  # fallback when the backend does not list its own
@@ -174,7 +174,8 @@ class ControlPanel:
             self.planned_joints = gui.add_text(
                 "joints (e.g. 13, r_arm_wr_p)", "", hint="IDs or names, comma separated"
             )
-            self.planned_dur = gui.add_number("duration (s)", 2.0, min=0.1, step=0.1)
+            # Text, read by parse_number: a number input would turn "1e1" into 11.
+            self.planned_dur = gui.add_text("duration (s)", "2.0")
             self.planned_go = gui.add_button("Declare expected contact")
             self.planned_go.on_click(self._planned)
         self.handles += [self.planned_joints, self.planned_dur, self.planned_go]
@@ -213,7 +214,11 @@ class ControlPanel:
     def _planned(self, ev: viser.GuiEvent) -> None:
         def go() -> None:
             ids = parse_joints(self.planned_joints.value, self._joints)
-            self._b.declare_planned(ids, float(self.planned_dur.value))
+            try:
+                duration = parse_number(self.planned_dur.value, "float")
+            except ValueError as e:
+                raise ValueError(f"duration: {e}") from None
+            self._b.declare_planned(ids, float(duration))
 
         self._guard("Planned contact", go)
 

@@ -21,7 +21,7 @@ from typing import Any, Literal, get_args, get_origin
 import viser
 
 from ..protocol import MonitorBackend
-from .common import Guard, from_user
+from .common import Guard, from_user, parse_number, show_number
 
 CONDITIONS = ("C1 position change", "C2 tracking error", "C3 torque slope")
 READ_ONLY = ("dt",)
@@ -338,32 +338,6 @@ class SettingsPanel:
         with self._lock:
             if self._timer is not None:
                 self._timer.cancel()
-
-
-def parse_number(text: str, kind: Literal["int", "float"]) -> int | float:
-    """The number typed in a setting's text input. ValueError naming what was typed for
-    anything else: no number, not finite, or not whole where the setting counts."""
-    t = str(text).strip()
-    if not t:
-        raise ValueError("empty: type a number")
-    try:
-        x = float(t)
-    except ValueError:
-        raise ValueError(f"{t!r} is not a number") from None
-    if not math.isfinite(x):
-        raise ValueError(f"must be a finite number, got {t!r}")
-    if kind == "int":
-        if not x.is_integer():
-            raise ValueError(f"must be a whole number, got {t!r}")
-        return int(x)
-    return x
-
-
-def show_number(v: Any) -> str:
-    """A setting's value as its text input shows it (floats in their shortest exact form)."""
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        raise TypeError(f"not a number: {v!r}")
-    return str(v) if isinstance(v, int) else repr(float(v))
 
 
 def _refuse(message: str) -> Callable[[], None]:
