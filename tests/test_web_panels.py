@@ -361,3 +361,30 @@ def test_the_motion_line_says_when_joint_targets_hold_the_robot():
     assert "holds the last joint targets" in motion_now("teleop")
     assert "cleared stop" in motion_now("teleop")
     assert motion_now(None) == "**now:** —"
+
+
+def test_teleop_sliders_follow_the_targets_in_force_but_not_under_a_viewer(viser_server):
+    """A slider left where it was set while a motion moved the joint made one nudge a
+    1.5 rad swing: sliders show the desired positions, except one this viewer just moved."""
+    import types
+
+    from sim.model import build_model
+    from web.panels.controls import FOLLOW_AFTER_S, ControlPanel
+
+    backend = types.SimpleNamespace(
+        joints=JOINTS, model=build_model(), set_targets=lambda targets: None
+    )
+    guard = lambda what, action, **kw: action() is None  # noqa: E731
+    folder = viser_server.gui.add_folder("status")
+    marks = types.SimpleNamespace(sticky=False, set_sticky=lambda v: None, clear=lambda: None)
+    panel = ControlPanel(
+        viser_server.gui, guard, backend, ("idle", "wave"), np.zeros(3), {}, folder, marks
+    )
+    q = np.array([-1.2, 0.4, 0.1])
+    panel.follow(q, now=100.0)
+    assert [s.value for s in panel.sliders] == pytest.approx(q)
+    panel._touched[1] = 100.0  # this viewer moved the second slider at t = 100 s
+    panel.follow(q + 0.3, now=100.5)
+    assert [s.value for s in panel.sliders] == pytest.approx([-0.9, 0.4, 0.4])
+    panel.follow(q + 0.3, now=100.0 + FOLLOW_AFTER_S)
+    assert panel.sliders[1].value == pytest.approx(0.7)

@@ -28,6 +28,7 @@ from .scene import RobotScene
 from .shared import SharedPanels
 
 log = logging.getLogger("web")
+FOLLOW_DT = 0.5  # s between the teleoperation sliders' catch-ups with the targets in force
 
 
 @dataclass
@@ -289,7 +290,7 @@ class Viewer:
     def _run(self) -> None:
         pose_dt = 1.0 / self.cfg.pose_hz
         panel_dt, plot_dt = 1.0 / self.cfg.panel_hz, 1.0 / self.cfg.plot_hz
-        next_pose = next_panel = next_plot = 0.0
+        next_pose = next_panel = next_plot = next_follow = 0.0
         last_config: dict | None = None
         last_stop = last_rec = False
         last_motion: str | None = None
@@ -315,6 +316,9 @@ class Viewer:
                     if f.stop_latched != last_stop:
                         last_stop = f.stop_latched
                         self._safe(self._show_stop, last_stop)
+                    if now >= next_follow:
+                        next_follow = now + FOLLOW_DT
+                        self._safe(self._follow_targets, f, now)
                     if f.motion != last_motion:  # started here, by the API or another view
                         last_motion = f.motion
                         self._safe(self._show_motion, last_motion)
@@ -371,6 +375,12 @@ class Viewer:
         for c in clients:
             if c.recording is not None:
                 c.recording.show(active)
+
+    def _follow_targets(self, f: ViewFrame, now: float) -> None:
+        with self._clients_lock:
+            clients = list(self._clients.values())
+        for c in clients:
+            c.controls.follow(f.q_des, now)
 
     def _show_motion(self, motion: str | None) -> None:
         with self._clients_lock:

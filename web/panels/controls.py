@@ -3,6 +3,7 @@ planned contact, reaction policy, protective-stop clear."""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Mapping, Sequence
 from typing import Any, get_args
 
@@ -19,6 +20,8 @@ from .common import Guard, from_user, parse_number
 INTENSITIES: tuple[str, ...] = get_args(Intensity)  # the simulator's mallet presets
 POLICIES = ("monitor", "hold", "stop")  # fallback when the backend does not list its own
 DEFAULT_MOTIONS: tuple[str, ...] = get_args(MotionName)
+FOLLOW_AFTER_S = 2.0  # s after a viewer's own slider move before it follows again
+FOLLOW_TOL = 0.005  # rad: closer than this, a slider is not moved (half its step)
 
 
 def motion_now(motion: str | None) -> str:
@@ -190,12 +193,14 @@ class ControlPanel:
                     f"{j.id} {j.name} (rad)", lo, hi, 0.01, float(np.clip(q0[i], lo, hi))
                 )
 
-                def target(ev: viser.GuiEvent, _n: str = j.name) -> None:
-                    self._target(ev, _n)
+                def target(ev: viser.GuiEvent, _i: int = i) -> None:
+                    self._target(ev, _i)
 
                 s.on_update(target)
                 self.sliders.append(s)
         self.handles += self.sliders
+        self._limits = limits
+        self._touched = np.full(len(joints), -np.inf)  # monotonic s of a viewer's last move
 
     def _policy(self, ev: viser.GuiEvent) -> None:
         if from_user(ev):
@@ -206,10 +211,30 @@ class ControlPanel:
                 on_error=lambda: setattr(self.policy, "value", self._policy_now),
             )
 
-    def _target(self, ev: viser.GuiEvent, name: str) -> None:
+    def _target(self, ev: viser.GuiEvent, i: int) -> None:
         if from_user(ev):
-            v = float(ev.target.value)
-            self._guard(f"Target {name}", lambda: self._b.set_targets({name: v}), quiet=True)
+            name, v = self._joints[i].name, float(ev.target.value)
+            self._touched[i] = time.monotonic()
+
+            def refused() -> None:  # show what is in force at the next `follow`
+                self._touched[i] = -np.inf
+
+            self._guard(
+                f"Target {name}",
+                lambda: self._b.set_targets({name: v}),
+                quiet=True,
+                on_error=refused,
+            )
+
+    def follow(self, q_des: np.ndarray, now: float) -> None:
+        """Sliders show the desired positions `q_des` (n,) rad in force (a motion's, a
+        hold's, another viewer's targets), so that a nudge moves a joint from where it
+        is commanded, not from where the slider was left; a slider this viewer moved in
+        the last `FOLLOW_AFTER_S` is left to it."""
+        q = np.clip(np.asarray(q_des, float), self._limits[:, 0], self._limits[:, 1])
+        for i, s in enumerate(self.sliders):
+            if now - self._touched[i] >= FOLLOW_AFTER_S and abs(s.value - q[i]) > FOLLOW_TOL:
+                s.value = float(q[i])  # type: ignore[misc]  # viser 1.1.1 typing: value setter
 
     def _planned(self, ev: viser.GuiEvent) -> None:
         def go() -> None:
