@@ -11,7 +11,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LoopHealth"]
+__all__ = ["RECENT_S", "LoopHealth"]
+
+RECENT_S = 60  # s of wall time the overrun rate is taken over
 
 
 class LoopHealth:
@@ -25,6 +27,10 @@ class LoopHealth:
         self.errors = 0
         self.last_error: str | None = None
         self._started = time.monotonic()
+        # Overruns per second of the last RECENT_S seconds (ring by whole second): the
+        # per-minute rate is a recent one, not the session's average.
+        self._second = np.full(RECENT_S, -1, dtype=np.int64)
+        self._count = np.zeros(RECENT_S, dtype=np.int64)
 
     def record(self, stamp: float, compute: float, overrun: bool) -> None:
         """One cycle: its start `stamp` (monotonic s), `compute` time (s), and whether it
@@ -35,6 +41,11 @@ class LoopHealth:
         self._n += 1
         if overrun:
             self.overruns += 1
+            sec = int(stamp)
+            j = sec % RECENT_S
+            if self._second[j] != sec:
+                self._second[j], self._count[j] = sec, 0
+            self._count[j] += 1
 
     def error(self, message: str) -> None:
         self.errors += 1
@@ -45,13 +56,16 @@ class LoopHealth:
         return self._n
 
     def snapshot(self) -> dict[str, Any]:
-        """`cycle_hz`, `compute_ms` (median, p99, max over the window), overruns (total and
-        per minute of wall time), cycles, errors."""
+        """`cycle_hz`, `compute_ms` (median, p99, max over the window), overruns (the
+        session's total, and per minute over the last `RECENT_S` s of wall time, or since
+        the start when shorter), cycles, errors."""
         n = min(self._n, self._compute.size)
         compute = self._compute[:n].copy()
         stamps = np.sort(self._stamp[:n])
         hz = (n - 1) / (stamps[-1] - stamps[0]) if n > 1 and stamps[-1] > stamps[0] else 0.0
-        minutes = max(time.monotonic() - self._started, 1e-9) / 60.0
+        now = time.monotonic()
+        recent = self._second > int(now) - RECENT_S  # the last RECENT_S whole seconds
+        span = min(max(now - self._started, 1e-9), float(RECENT_S))
         if n:
             med, p99, mx = np.percentile(compute, [50, 99, 100]) * 1e3
         else:
@@ -60,7 +74,7 @@ class LoopHealth:
             "cycle_hz": float(hz),
             "compute_ms": {"median": float(med), "p99": float(p99), "max": float(mx)},
             "overruns": self.overruns,
-            "overruns_per_min": self.overruns / minutes,
+            "overruns_per_min": float(self._count[recent].sum()) * 60.0 / span,
             "cycles": self._n,
             "window": n,
             "errors": self.errors,

@@ -191,6 +191,31 @@ def test_health_against_the_target_rate():
     assert "data-state='on rate'" in health_html(double) and "target 250 Hz" in health_html(double)
     half = {"cycle_hz": 62.4, "control_dt": 0.008, "replay": {"playing": True, "speed": 0.5}}
     assert "data-state='on rate'" in health_html(half)
+    # The mean rate holds but 2 % of the last minute's cycles overran: not "on rate".
+    over = {"cycle_hz": 124.8, "control_dt": 0.008, "overruns_per_min": 150.0}
+    assert "data-state='overrunning'" in health_html(over)
+    assert "data-state='on rate'" in health_html({**over, "overruns_per_min": 30.0})
+
+
+def test_the_overrun_rate_is_the_last_minutes_not_the_sessions(monkeypatch):
+    from app import health
+
+    clock = [1000.0]
+    monkeypatch.setattr(health.time, "monotonic", lambda: clock[0])
+    h = health.LoopHealth()
+    for k in range(125 * 120):  # two minutes at 125 Hz, overruns in the first 30 s only
+        t = 1000.0 + k * 0.008
+        clock[0] = t
+        h.record(t, 0.001, overrun=k < 125 * 30 and k % 12 == 0)
+    snap = h.snapshot()
+    assert snap["overruns"] == 313
+    assert snap["overruns_per_min"] == 0.0  # none in the last minute
+    clock[0] = 1000.0
+    h2 = health.LoopHealth()
+    for k in range(125 * 10):  # ten seconds from the start, one overrun a second
+        h2.record(1000.0 + k * 0.008, 0.001, overrun=k % 125 == 0)
+    clock[0] = 1010.0
+    assert h2.snapshot()["overruns_per_min"] == pytest.approx(60.0)
 
 
 def test_planned_contact_is_never_red_and_held_links_are_tinted():

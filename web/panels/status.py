@@ -15,6 +15,7 @@ from ..colors import MEANING, STATES, hex_of
 from ..protocol import JointMeta, ViewFrame
 
 CLEARED_NOTE_S = 15.0  # s of session time the "stop cleared, holding the pose" note stays
+OVERRUN_SHARE = 0.01  # of the target rate: more overruns a minute turn the badge amber
 # Across the 3D view, left of the (floating, ~385 px "large") control panel it must not hide.
 PANEL_GAP_PX = 408
 _BANNER = (
@@ -120,10 +121,19 @@ def legend_html() -> str:
     )
 
 
+def _overrunning(health: Mapping[str, Any], target: float | None) -> bool:
+    """More than `OVERRUN_SHARE` of the last minute's cycles missed their deadline."""
+    over = health.get("overruns_per_min")
+    if over is None or not target:
+        return False
+    return float(over) > OVERRUN_SHARE * target * 60.0
+
+
 def health_html(health: Mapping[str, Any]) -> str:
     """Loop rate against the target (1/control_dt; × a replay's speed), compute time,
-    overruns, errors; green when on rate, amber/red when behind, grey while a replay is
-    paused or ended."""
+    overruns, errors; green when on rate, amber/red when behind (amber too while more than
+    `OVERRUN_SHARE` of the last minute's cycles overran), grey while a replay is paused or
+    ended."""
     if not health:
         return "<div>loop health: no data yet</div>"
     dt = health.get("control_dt")
@@ -144,8 +154,10 @@ def health_html(health: Mapping[str, Any]) -> str:
         colour, word = "#5f6b7a", idle
     elif fast or ratio is None:
         colour, word = "#2f5f8f", "as fast as possible" if fast else "starting"
-    elif ratio >= 0.97:
+    elif ratio >= 0.97 and not _overrunning(health, target):
         colour, word = "#1b7f3b", "on rate"
+    elif ratio >= 0.97:  # the mean rate holds, but cycles keep missing their deadline
+        colour, word = "#b35c00", "overrunning"
     elif ratio >= 0.8:
         colour, word = "#b35c00", "behind"
     else:
