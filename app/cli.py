@@ -218,6 +218,9 @@ def serve(settings: AppSettings, log_level: str = "info", source: Any = None) ->
     from app.api import create_app
     from app.session import Session
 
+    # Nothing else is printed until the URLs: a first start compiles the detector's kernel
+    # and builds the 3D scene (a minute or more on a slow machine), later ones load it.
+    print("jointguard: starting (a first start compiles the detector: about a minute)", flush=True)
     try:
         session = Session(settings, source=source)
     except ValueError as e:  # bad detector/event settings from the config file

@@ -617,7 +617,7 @@ class Session:
             )
             raise StopLatched(
                 f"{what} refused: a protective stop is latched{why}; "
-                "clear it first (POST /api/stop/clear)"
+                "clear it first ('Clear protective stop' in the 3D view, or POST /api/stop/clear)"
             )
 
     def _check_dynamics(self, cfg: Any) -> None:

@@ -46,7 +46,7 @@ def test_the_timeline_steps_plays_pauses_and_jumps_to_a_hit(tmp_path):
             page = ctx.new_page()
             page.set_default_timeout(90_000)
             page.goto(srv.view_url)
-            page.get_by_text("hit markers:").first.wait_for(state="visible", timeout=60_000)
+            page.get_by_text("hit markers (").first.wait_for(state="visible", timeout=60_000)
             assert page.get_by_text(f"hit {marker['hit_id']} · r_arm_wr_p_link").first.is_visible()
             # The timeline sits under the status, above the tabs (not below the sim's
             # controls, which refuse a replay).

@@ -413,3 +413,18 @@ def test_teleop_sliders_follow_the_targets_in_force_but_not_under_a_viewer(viser
     assert [s.value for s in panel.sliders] == pytest.approx([-0.9, 0.4, 0.4])
     panel.follow(q + 0.3, now=100.0 + FOLLOW_AFTER_S)
     assert panel.sliders[1].value == pytest.approx(0.7)
+
+
+def test_a_long_trial_lists_a_few_hit_markers_and_offers_them_all():
+    from web.panels.replay import MARKERS_LISTED, marker_label, markers_text
+
+    markers = [
+        {"hit_id": k, "link": "l_arm_wr_p_link", "t": 10.0 * k, "contact": k != 3}
+        for k in range(1, 244)
+    ]
+    text = markers_text(markers)
+    assert text.startswith("hit markers (243):")
+    assert text.count("\n- ") == MARKERS_LISTED and "(missed)" in text
+    assert f"… and {243 - MARKERS_LISTED} more" in text
+    assert marker_label(markers[1]) == "hit 2 · l_arm_wr_p_link @ 20.000 s"  # the picker's
+    assert "more" not in markers_text(markers[:2])

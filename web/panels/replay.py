@@ -24,6 +24,7 @@ log = logging.getLogger("web")
 
 SPEEDS = ("0.25", "0.5", "1", "2", "4", "10", "max")
 LEAD = 0.5  # s before a hit marker that "Jump to hit" lands, so the impact is seen coming
+MARKERS_LISTED = 8  # markers listed in the panel's text (all are in the jump picker)
 
 
 def _speed_label(speed: Any) -> str:
@@ -42,15 +43,23 @@ def status_text(st: Mapping[str, Any]) -> str:
     )
 
 
+def marker_label(m: Mapping[str, Any]) -> str:
+    """A hit marker as the list and the jump picker name it."""
+    return f"hit {m['hit_id']} · {m['link']} @ {m['t']:.3f} s"
+
+
 def markers_text(markers: Sequence[Mapping[str, Any]]) -> str:
+    """The first `MARKERS_LISTED` markers (a trial's hundreds would push every other
+    control off the panel); the picker below has them all."""
     if not markers:
         return "hit markers: none in this file"
     items = [
-        f"hit {m['hit_id']} · {html.escape(str(m['link']))} · {m['t']:.3f} s"
-        + ("" if m["contact"] else " (missed)")
-        for m in markers
+        html.escape(marker_label(m)) + ("" if m["contact"] else " (missed)")
+        for m in markers[:MARKERS_LISTED]
     ]
-    return "hit markers:\n\n" + "\n".join(f"- {x}" for x in items)
+    more = len(markers) - MARKERS_LISTED
+    tail = f"\n\n… and {more} more: pick any in the list below" if more > 0 else ""
+    return f"hit markers ({len(markers)}):\n\n" + "\n".join(f"- {x}" for x in items) + tail
 
 
 def flags_text(joints: Sequence[JointMeta], f: ViewFrame | None) -> str:
@@ -106,7 +115,7 @@ class ReplayPanel:
             )
             self._flags = gui.add_markdown(flags_text(self._joints, None))
             self._markers_md = gui.add_markdown(markers_text(self._markers))
-            labels = tuple(f"hit {m['hit_id']} @ {m['t']:.3f} s" for m in self._markers)
+            labels = tuple(marker_label(m) for m in self._markers)
             self._jump_to = gui.add_dropdown(
                 "hit", labels or ("none",), initial_value=(labels or ("none",))[0]
             )
@@ -164,7 +173,7 @@ class ReplayPanel:
             self._act(event, f"seek to {t:.3f} s", "seek", t=t)
 
     def _on_jump(self, event: Any) -> None:
-        labels = [f"hit {m['hit_id']} @ {m['t']:.3f} s" for m in self._markers]
+        labels = [marker_label(m) for m in self._markers]
         if self._jump_to.value not in labels:
             return
         m = self._markers[labels.index(self._jump_to.value)]
