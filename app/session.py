@@ -153,6 +153,7 @@ class Session:
         self._index = 0
         self._hits: tuple[dict[str, Any], ...] = ()
         self._hits_live_until = -np.inf
+        self._replay_hits: tuple[dict[str, Any], ...] = ()  # a replay's, as last known
         self._obstacle_book = ObstacleBook(self._source.dt, settings.match_window)
         self._obstacles_live_until = -np.inf
         self._config = self._config_dict()
@@ -795,8 +796,9 @@ class Session:
         known = getattr(self._source, "hits_known", None)
         if known is not None:  # a replay: the recorded hits, as they became known
             hits = known(t)
-            if len(hits) != len(self._hits):
-                self._hits, refresh_hits = hits, True
+            if hits is not self._replay_hits:  # a new tuple: one more known, or re-passed
+                self._replay_hits = self._hits = hits
+                refresh_hits = True
         if refresh_hits and self._controls is not None:
             self._hits = hits = tuple(self._controls.hit_records())
             if any(h.get("status") in _HIT_ACTIVE for h in hits):

@@ -155,6 +155,10 @@ class ReplaySource:
         self._hit_times = [t for t, _ in known]
         self._hit_dicts = tuple(h for _, h in known)
         self._known: tuple[dict[str, Any], ...] = ()
+        # Per hit, the session-time offset of the pass that passed it last (None: not yet
+        # passed), and how many the current pass has passed (`hits_known`).
+        self._hit_offset: list[float | None] = [None] * len(known)
+        self._passed = 0
         self._phase_row = phase_row(rec)
         self._change_rows, self._changes = _settings_changes(rec, self._t, self.detector_defaults)
         if not self.has_dynamics:
@@ -299,6 +303,7 @@ class ReplaySource:
         self._restart = True
         # Session time keeps increasing: no offset unless the jump goes back in time.
         self._offset = max(0.0, self._last_t + self._dt - float(self._t[k]))
+        self._passed = 0  # the new pass passes the hits after row k anew
 
     # -- reads (any thread) ----------------------------------------------------------------------
 
@@ -308,12 +313,25 @@ class ReplaySource:
         return {"playing": self._playing, "speed": speed, "ended": self._ended}
 
     def hits_known(self, t: float) -> tuple[dict[str, Any], ...]:
-        """The recording's hits (`GET /api/hits` objects) known at recording time `t` s:
-        contact (or, for a miss, launch) at or before it, oldest first; what the live
-        monitor knew then, so replayed events meet their hits."""
-        n = bisect.bisect_right(self._hit_times, t)
-        if n != len(self._known):  # a new tuple only when one more is known (or a seek)
-            self._known = self._hit_dicts[:n]
+        """The recording's hits (`GET /api/hits` objects) known at session time `t` s (the
+        recording's time plus the current pass's offset: after a seek back the session's
+        clock goes on): contact (or, for a miss, launch) at or before it, oldest first;
+        what the live monitor knew then, so replayed events meet their hits. A hit the
+        current pass has passed carries this pass's times (a seek back replays its
+        detection: the new event must meet it); one passed only in an earlier pass, that
+        pass's. Rebuilt only when the current pass passes one more."""
+        n = bisect.bisect_right(self._hit_times, t - self._offset)
+        if n > self._passed:
+            for i in range(self._passed, n):
+                self._hit_offset[i] = self._offset
+            self._passed = n
+            known = [
+                _shifted(h, off)
+                for h, off in zip(self._hit_dicts, self._hit_offset, strict=True)
+                if off is not None
+            ]
+            known.sort(key=lambda h: _known_at(h) or 0.0)
+            self._known = tuple(known)
         return self._known
 
     def status(self) -> dict[str, Any]:
@@ -395,6 +413,19 @@ def phase_row(rec: Recording) -> int:
         return -1
     row = (-held) % int(window)
     return row if row else -1
+
+
+_HIT_TIMES = ("t", "t_request", "t_launch", "t_contact", "t_end")
+
+
+def _shifted(hit: dict[str, Any], offset: float) -> dict[str, Any]:
+    """`hit` with its times moved by `offset` s (the pass's session-time offset)."""
+    if offset == 0.0:
+        return hit
+    return {
+        **hit,
+        **{k: hit[k] + offset for k in _HIT_TIMES if isinstance(hit.get(k), int | float)},
+    }
 
 
 def _known_at(hit: Mapping[str, Any]) -> Any:

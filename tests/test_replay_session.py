@@ -307,3 +307,26 @@ def test_replayed_events_meet_the_recorded_hits_and_a_re_recording_keeps_them(re
     (path,) = tmp_path.glob("*.mcap")
     again = read_any(path)
     assert [h["hit_id"] for h in again.hits] == [h["hit_id"] for h in rec.hits]
+
+
+def test_a_hit_replayed_again_after_a_seek_back_meets_its_event_again(rec):
+    """Jump to hit (a seek back) replays the hit's detection: its new event is matched to
+    the recorded hit again, not shown as a false alarm."""
+    src = ReplaySource(rec, playing=False)
+    first = rec.hits[0]
+    with Session(AppSettings(fast=True, policy="monitor"), source=src) as s:
+        s.replay_control("play", sender="test")
+        run_to_end(s)
+        before = {e["event_id"] for e in s.events()}
+        s.replay_control("seek", t=first["t_contact"] - 0.5, sender="test")
+        s.replay_control("play", sender="test")
+        wait_for(
+            lambda: s.health()["source_ended"] and any(
+                e["event_id"] not in before for e in s.events()
+            ),
+            timeout=60,
+            what="the replay's end again, with new events",
+        )
+        again = [e for e in s.events() if e["event_id"] not in before]
+        assert again and {e["hit_id"] for e in again} - {None} == {h["hit_id"] for h in rec.hits}
+        assert [h["hit_id"] for h in s.hits()] == [h["hit_id"] for h in rec.hits]
