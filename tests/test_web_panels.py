@@ -361,6 +361,19 @@ def test_the_plots_follow_the_hit_links_joint_of_a_chain_flagged_at_once(viser_s
     assert panels._select.value == "27 torso_y"
 
 
+def test_a_jump_from_the_wide_log_shows_its_event_number_in_the_plots_tab(viser_server):
+    from web.config import ViewerConfig
+    from web.shared import SharedPanels
+
+    panels = SharedPanels(viser_server.gui, JOINTS, ViewerConfig())
+    events = [{**EVENTS[1], "event_id": 7}, {**EVENTS[1], "event_id": 8}]
+    panels.update(_frame(events=events, hits=HITS))
+    assert panels.jump_to_event(8) is None  # as the wide log asks
+    assert panels._event_no.value == 8 and "Frozen on event #8" in panels._plot_note.content
+    assert panels.jump_to_event(99) == "event #99 is not in the log"
+    assert panels._event_no.value == 8  # a miss leaves the field to the viewer
+
+
 def test_a_chart_keeps_its_unit_while_the_signal_stays_readable_in_it(viser_server):
     from web.plots import JointPlots
 

@@ -148,6 +148,10 @@ class SharedPanels:
             self._plot_note.content = f"*{note}*"
             return note
         t0 = float(ev.get("t_start") or 0.0)
+        # The tab's own field names the event plotted, however the jump was asked for (the
+        # wide log's jump left it at another number beside "Frozen on event #N").
+        if self._event_no.value != event_id:
+            self._event_no.value = event_id  # type: ignore[misc]  # viser 1.1.1 typing: value setter
         if ev.get("joints"):
             # Held on this joint while frozen; "Back to live" lets go unless a viewer had
             # pinned it already.
