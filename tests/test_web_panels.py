@@ -441,3 +441,19 @@ def test_a_long_trial_lists_a_few_hit_markers_and_offers_them_all():
     assert f"… and {243 - MARKERS_LISTED} more" in text
     assert marker_label(markers[1]) == "hit 2 · l_arm_wr_p_link @ 20.000 s"  # the picker's
     assert "more" not in markers_text(markers[:2])
+
+
+def test_a_planned_joint_in_an_unplanned_event_is_not_marked_as_collided():
+    """Declared contact on the wrist, then a hit there that the shoulder feels too: the
+    event is unplanned, but the wrist's own flag is inside its declared contact."""
+    from web.colors import EventWatcher
+
+    w = EventWatcher([5, 21, 27])
+    ev = {"event_id": 3, "planned": False, "joints": [
+        {"id": 21, "t_first": 1.0, "planned": True},
+        {"id": 5, "t_first": 1.0, "planned": False},
+    ]}  # fmt: skip
+    assert w.new_joints([ev]) == [0]  # the shoulder's column only
+    later = {**ev, "joints": [*ev["joints"], {"id": 27, "t_first": 1.1, "planned": False}]}
+    assert w.new_joints([later]) == [2]  # joints that join later, once
+    assert w.new_joints([{**ev, "event_id": 4, "planned": True}]) == []

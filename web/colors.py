@@ -161,15 +161,19 @@ class EventWatcher:
         self._seen: dict[object, set[int]] = {}
 
     def new_joints(self, events) -> list[int]:
-        """Column indices of joints that joined an unplanned event since the last call."""
+        """Column indices of joints that joined an unplanned event since the last call
+        (not those inside a declared contact)."""
         out: list[int] = []
         for ev in list(events)[-20:]:  # newest last: older ones are closed
             seen = self._seen.setdefault(ev.get("event_id"), set())
-            ids = {j.get("id") for j in ev.get("joints", ())} - seen
-            if not ids:
+            new = [j for j in ev.get("joints", ()) if j.get("id") not in seen]
+            if not new:
                 continue
-            seen |= ids
+            seen |= {j.get("id") for j in new}
             if not ev.get("planned"):
+                # A joint inside a declared contact stays teal in an event that other,
+                # unplanned joints make unplanned (its own `planned` says so).
+                ids = [j.get("id") for j in new if not j.get("planned")]
                 out += [self._col[i] for i in ids if i in self._col]
         if len(self._seen) > 1000:  # forget the oldest (dicts keep insertion order)
             for k in list(self._seen)[:500]:
