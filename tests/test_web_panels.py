@@ -148,6 +148,7 @@ def test_a_hit_no_joint_flagged_has_its_own_row_in_time_order():
     assert len(only) == 1 and "data-hit='5'" in only[0]  # not the one still pending
     assert all("data-hit" not in r for r in event_rows(EVENTS, hits, JOINTS, "unplanned"))
     assert "No hit has gone unflagged" in event_table(EVENTS, HITS, JOINTS, "unflagged hit")
+    assert "C2 tracking error" in event_table(EVENTS, HITS, JOINTS)  # the letters' key
     assert "frontal chest hit" in rows[1]  # the reason, where it is the likely one
     wrist = {**unfelt, "link": "l_arm_wr_p_link"}
     (row,) = event_rows(EVENTS, [wrist], JOINTS, "unflagged hit")

@@ -56,6 +56,14 @@ def keep(ev: Mapping[str, Any], which: str) -> bool:
     return kind_of(ev) == which
 
 
+#: What the condition letters of the rows mean, under the table.
+KEY = (
+    "<div id='jg-events-key' style='font:11px sans-serif;color:#666'>C1 position change · "
+    "C2 tracking error · C3 torque slope (bold: over its threshold) · R momentum residual "
+    "(the model-based detector)</div>"
+)
+
+
 def _bits(conditions: Sequence[Any], residual: bool = False) -> str:
     """C1-C3 at the joint's first flag, bold where violated, then R where the momentum
     residual flagged it (a joint the residual alone flagged has C1-C3 all grey)."""
@@ -228,7 +236,7 @@ def event_table(
         " (all of them: GET /api/events)</div>"
         if total > len(rows)
         else ""
-    )
+    ) + KEY
     return (
         f"{_CSS}<div id='jg-events' style='max-height:{height};overflow:auto'>"
         f"<table class='jgev'>{head}{''.join(rows)}</table></div>{note}"
