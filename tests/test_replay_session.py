@@ -321,8 +321,8 @@ def test_a_hit_replayed_again_after_a_seek_back_meets_its_event_again(rec):
         s.replay_control("seek", t=first["t_contact"] - 0.5, sender="test")
         s.replay_control("play", sender="test")
         wait_for(
-            lambda: s.health()["source_ended"] and any(
-                e["event_id"] not in before for e in s.events()
+            lambda: (
+                s.health()["source_ended"] and any(e["event_id"] not in before for e in s.events())
             ),
             timeout=60,
             what="the replay's end again, with new events",
