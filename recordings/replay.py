@@ -303,7 +303,8 @@ class ReplaySource:
         self._restart = True
         # Session time keeps increasing: no offset unless the jump goes back in time.
         self._offset = max(0.0, self._last_t + self._dt - float(self._t[k]))
-        self._passed = 0  # the new pass passes the hits after row k anew
+        # The new pass passes the hits from row k on anew; those before keep their pass.
+        self._passed = bisect.bisect_left(self._hit_times, float(self._t[k]))
 
     # -- reads (any thread) ----------------------------------------------------------------------
 

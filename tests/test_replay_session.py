@@ -330,3 +330,6 @@ def test_a_hit_replayed_again_after_a_seek_back_meets_its_event_again(rec):
         again = [e for e in s.events() if e["event_id"] not in before]
         assert again and {e["hit_id"] for e in again} - {None} == {h["hit_id"] for h in rec.hits}
         assert [h["hit_id"] for h in s.hits()] == [h["hit_id"] for h in rec.hits]
+        # Passed again: at this pass's session times, after the first pass's end.
+        end = max(e["t_start"] for e in s.events() if e["event_id"] in before)
+        assert all(h["t_contact"] > end for h in s.hits())
