@@ -111,12 +111,15 @@ class EventLog:
         # Events older than the log's oldest were dropped by the tracker (a replay's
         # recorded outcomes, of other settings, name events that are not dropped).
         oldest = self.snapshot[0].get("event_id") if self.snapshot else None
-        events = self._tracker.events  # in the order they opened
-        starts = [ev.t_start for ev in events]
+        events: list[Any] = []  # the tracker's, in the order they opened: built once needed
+        starts: list[float] = []
         for h in hits:
             eid = first.get(h.get("hit_id"))
             tc = h.get("t_contact")
             if eid is None and tc is not None:
+                if not events:
+                    events = self._tracker.events
+                    starts = [ev.t_start for ev in events]
                 cover = self._covering(events, starts, float(tc))
                 eid = None if cover is None else cover.event_id
             prev = h.get("event_id")

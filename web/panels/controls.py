@@ -240,10 +240,10 @@ class ControlPanel:
         def go() -> None:
             ids = parse_joints(self.planned_joints.value, self._joints)
             try:
-                duration = parse_number(self.planned_dur.value, "float")
+                duration = float(parse_number(self.planned_dur.value, "float"))
             except ValueError as e:
                 raise ValueError(f"duration: {e}") from None
-            self._b.declare_planned(ids, float(duration))
+            self._b.declare_planned(ids, duration)
 
         self._guard("Planned contact", go)
 
