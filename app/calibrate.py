@@ -16,14 +16,14 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, NotRequired, TypedDict, TypeGuard
+from typing import TYPE_CHECKING, NotRequired, TypedDict, TypeGuard, get_args
 
 import numpy as np
 
 from app.outputs import check_output_file, write_text_atomic
 
 if TYPE_CHECKING:
-    from detector.config import Mode
+    from detector.config import Mode, ResidualTorque
     from sim.config import MotionName
     from sim.dynamics import Stance
 
@@ -69,6 +69,9 @@ class CalibrationConfig:
     mode: Mode = "residual"
     #: Fit the servo law and write the servo gate (glitches removed without delay).
     gate: bool = True
+    #: The torque the observer integrates: the reading, or "servo": the fitted servo law
+    #: (needs the gate; docs/detector.md "The servo law's torque").
+    torque: ResidualTorque = "reading"
 
     def __post_init__(self) -> None:
         from sim.config import MOTIONS
@@ -87,6 +90,17 @@ class CalibrationConfig:
                 )
         if not self.motions:
             raise ValueError("motions: at least one motion is needed")
+        from detector.config import ResidualTorque
+
+        if self.torque not in get_args(ResidualTorque):
+            raise ValueError(
+                f"torque must be one of {get_args(ResidualTorque)}, got {self.torque!r}"
+            )
+        if self.torque == "servo" and not self.gate:
+            raise ValueError(
+                "torque 'servo' integrates the fitted servo law: it needs the servo gate "
+                "(not --no-gate)"
+            )
         if not self.seeds or any(not isinstance(s, int) or s < 0 for s in self.seeds):
             raise ValueError(f"seeds must be non-negative integers, got {self.seeds!r}")
         for name in ("seconds", "teleop_seconds"):
@@ -112,6 +126,7 @@ class DetectorSettings(TypedDict):
     residual_servo_kp: NotRequired[list[float]]
     residual_servo_kv: NotRequired[list[float]]
     residual_servo_limit: NotRequired[list[float]]
+    residual_torque: NotRequired[ResidualTorque]
 
 
 @dataclass(frozen=True)
@@ -141,6 +156,8 @@ class CalibrationResult:
             settings["residual_servo_kp"] = [round(float(v), 3) for v in self.servo[0]]
             settings["residual_servo_kv"] = [round(float(v), 4) for v in self.servo[1]]
             settings["residual_servo_limit"] = [float(v) for v in _torque_limits()]
+        if c.torque != "reading":
+            settings["residual_torque"] = c.torque
         return settings
 
 
@@ -302,8 +319,9 @@ def calibrate(cfg: CalibrationConfig | None = None, log=None) -> CalibrationResu
     for name, run, use in zip(names, runs, uses):
         extra = () if servo is None else (run["q"], run["qd"], run["q_des"])
         r, valid = residual_series(
-            run["tau"], run["momentum"], run["beta"], cfg.gain, cfg.median, dt, *gate_args, *extra
-        )
+            run["tau"], run["momentum"], run["beta"], cfg.gain, cfg.median, dt, *gate_args, *extra,
+            torque=cfg.torque,
+        )  # fmt: skip
         use = use & valid.all(axis=1)
         skipped += int((~use[round(WARMUP / dt) :]).sum())
         run_max = np.abs(r[use]).max(axis=0) if use.any() else np.zeros(n)
@@ -336,7 +354,8 @@ def write_toml(result: CalibrationResult, path: Path, extra: Sequence[str] = ())
         f"# {c.seconds:g} s each, teleop and switch {c.teleop_seconds:g} s; "
         f"{'mounted' if c.mounted else 'free-standing'} robot):",
         f"# threshold = max(safety {c.safety:g} x max |r|, {c.floor:g} N·m), per joint; "
-        f"servo gate {'on' if result.servo is not None else 'off'}.",
+        f"servo gate {'on' if result.servo is not None else 'off'}; the observer integrates "
+        f"the {'servo law' if c.torque == 'servo' else 'torque reading'}.",
         "#   jointguard serve --config THIS_FILE",
         *extra,
         "[detector]",
@@ -362,11 +381,16 @@ def write_toml(result: CalibrationResult, path: Path, extra: Sequence[str] = ())
             "residual_servo_limit",
         ):
             lines.append(f"{key} = [{', '.join(repr(float(v)) for v in s[key])}]")
+    if "residual_torque" in s:
+        lines.append("# The observer integrates the servo law's torque (not the reading).")
+        lines.append(f'residual_torque = "{s["residual_torque"]}"')
     write_text_atomic(Path(path), "\n".join(lines) + "\n")
 
 
 def add_calibrate_arguments(p) -> None:
     """The `jointguard calibrate` options on the argparse (sub)parser `p`."""
+    from detector.config import ResidualTorque
+
     d = CalibrationConfig()
     p.add_argument(
         "--out",
@@ -410,6 +434,12 @@ def add_calibrate_arguments(p) -> None:
         choices=("residual", "either", "both"),
         help="detector mode written to the file (default residual)",
     )
+    p.add_argument(
+        "--torque",
+        default=d.torque,
+        choices=get_args(ResidualTorque),
+        help="torque the observer integrates: the reading (default) or the fitted servo law",
+    )
 
 
 def _csv(name: str, text: object, kind: type) -> list:
@@ -449,6 +479,7 @@ def run_calibrate(args) -> int:
             floor=float(args.floor),
             mode=args.mode,
             gate=not args.no_gate,
+            torque=args.torque,
         )
         # The observer settings are validated by the detector before minutes of simulation.
         DetectorConfig(

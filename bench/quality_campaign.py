@@ -71,10 +71,16 @@ def calibrate_residual(cal_paths: list[Path], pool) -> dict[str, list[float]]:
     for mounted in (True, False):
         key = "mounted" if mounted else "standing"
         out[key] = np.asarray(residual_file(mounted)["residual_threshold"], dtype=float)
-    cfgs = {m: residual_config(out["mounted" if m else "standing"], m) for m in (True, False)}
-    for mounted, mx in _map(pool, residual_max, cal_paths, cfgs):
-        key = "mounted" if mounted else "standing"
-        out[key] = np.maximum(out[key], np.maximum(RESIDUAL_SAFETY * mx, RESIDUAL_FLOOR))
+        out[f"{key}/servo"] = np.full_like(out[key], RESIDUAL_FLOOR)
+    for servo in (False, True):
+        tail = "/servo" if servo else ""
+        cfgs = {
+            m: residual_config(out[("mounted" if m else "standing") + tail], m, servo)
+            for m in (True, False)
+        }
+        for mounted, mx in _map(pool, residual_max, cal_paths, cfgs):
+            key = ("mounted" if mounted else "standing") + tail
+            out[key] = np.maximum(out[key], np.maximum(RESIDUAL_SAFETY * mx, RESIDUAL_FLOOR))
     return {k: [round(float(v), 4) for v in thr] for k, thr in out.items()}
 
 
@@ -141,9 +147,7 @@ def run_campaign(specs: list[RunSpec], paths: list[Path], args) -> Results:
         configs: dict[str, dict[str, DetectorConfig]] = {}
         for st in SETTINGS:
             for mount in ("mounted", "standing"):
-                thr = thresholds.get(mount)
-                fit = Fitted(tuple(thr) if thr else None, scale, mount == "mounted")
-                cfg = st.build(fit)
+                cfg = st.build(Fitted.of(thresholds, scale, mount))
                 if cfg is not None:
                     configs.setdefault(st.name, {})[mount] = cfg
         t1 = time.monotonic()

@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
         scale, _ = fit_command_scale(cal, pool)
         configs: dict[str, dict[str, DetectorConfig]] = {}
         for mount in ("mounted", "standing"):
-            fit = Fitted(tuple(thresholds[mount]), scale, mount == "mounted")
+            fit = Fitted.of(thresholds, scale, mount)
             built = {n: BY_NAME[n].build(fit) for n in names}
             configs[mount] = {n: c for n, c in built.items() if c is not None}
         jobs = [

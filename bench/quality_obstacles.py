@@ -140,9 +140,13 @@ def _clear_at_start(shape: str, size: tuple[float, ...], centre: np.ndarray) -> 
     import mujoco
 
     from sim import SimConfig, Simulator
+    from sim.obstacles_overlap import ObstacleOverlapError
 
     s = Simulator(SimConfig(seed=SEED))
-    s.add_obstacle(_spec(shape, size, centre, "fixed", "hand"))
+    try:
+        s.add_obstacle(_spec(shape, size, centre, "fixed", "hand"))
+    except ObstacleOverlapError:  # deep inside a link: the simulator refuses it
+        return False
     mujoco.mj_forward(s.model, s.data)
     g = [s.model.geom(f"obstacle_0_{x}").id for x in ("box", "sphere", "capsule")]
     return not any(a in g or b in g for a, b in s.data.contact.geom[: s.data.ncon])

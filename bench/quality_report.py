@@ -282,7 +282,10 @@ def write_report(res: Results, args) -> Path:
         "(`configs/residual.toml` mounted, `configs/residual-standing.toml` free-standing); "
         "thresholds 1.5 × max |r| (floor 0.1 N·m) over all calibration data: the files' "
         "(seeds 1-3, 20 s of each motion and 90 s of teleop per seed) and the campaign's "
-        "contact-free calibration runs. Thresholds (N·m, joint ID order): "
+        "contact-free calibration runs. On the servo law's torque (`residual_torque = "
+        '"servo"`, keys `…/servo`: the same observer integrating the fitted servo law) the '
+        "thresholds are 1.5 × max |r| of that residual on the campaign's contact-free "
+        "calibration runs only (floor 0.1 N·m). Thresholds (N·m, joint ID order): "
         + "; ".join(f"{k}: {v}" for k, v in sorted(res.thresholds.items())),
         "",
     ]

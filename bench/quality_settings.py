@@ -39,6 +39,19 @@ class Fitted:
     residual_threshold: tuple[float, ...] | None = None
     command_scale: float = 2.0
     mounted: bool = True
+    servo_threshold: tuple[float, ...] | None = None  # the servo-law observer's
+
+    @classmethod
+    def of(cls, thresholds: dict[str, list[float]], scale: float, mount: str) -> Fitted:
+        """From `calibrate_residual`'s thresholds (keys "mounted", "standing", each with a
+        "/servo" twin) for `mount` "mounted" or "standing"."""
+        thr, servo = thresholds.get(mount), thresholds.get(f"{mount}/servo")
+        return cls(
+            tuple(thr) if thr else None,
+            scale,
+            mount == "mounted",
+            tuple(servo) if servo else None,
+        )
 
 
 Build = Callable[[Fitted], DetectorConfig | None]
@@ -101,17 +114,18 @@ def residual_file(mounted: bool = True) -> dict:
         return dict(tomllib.load(f)["detector"])
 
 
-def observer_fields(mounted: bool = True) -> dict:
+def observer_fields(mounted: bool = True, servo: bool = False) -> dict:
     """The observer's settings of the shipped calibration (gain, median, servo gate, …),
     without mode and thresholds: every residual setting of one mounting runs the same
-    observer."""
+    observer, on the torque reading or (`servo`) on the servo law's torque."""
     drop = ("mode", "residual_threshold")
-    return {k: v for k, v in residual_file(mounted).items() if k not in drop}
+    out = {k: v for k, v in residual_file(mounted).items() if k not in drop}
+    return {**out, "residual_torque": "servo"} if servo else out
 
 
-def residual_config(threshold, mounted: bool = True) -> DetectorConfig:
+def residual_config(threshold, mounted: bool = True, servo: bool = False) -> DetectorConfig:
     return DetectorConfig(
-        mode="residual", residual_threshold=tuple(threshold), **observer_fields(mounted)
+        mode="residual", residual_threshold=tuple(threshold), **observer_fields(mounted, servo)
     )
 
 
@@ -132,15 +146,16 @@ ADAPTIVE = {
 }
 
 
-def _res(mode: str, conditions: bool = False, adaptive: bool = False) -> Build:
+def _res(mode: str, conditions: bool = False, adaptive: bool = False, servo: bool = False) -> Build:
     def build(fitted: Fitted) -> DetectorConfig | None:
-        if fitted.residual_threshold is None:
+        thr = fitted.servo_threshold if servo else fitted.residual_threshold
+        if thr is None:
             return None
         base = _fitted_command(fitted) if conditions else DetectorConfig()
         return base.replace(
             mode=mode,
-            residual_threshold=tuple(fitted.residual_threshold),
-            **observer_fields(fitted.mounted),
+            residual_threshold=tuple(thr),
+            **observer_fields(fitted.mounted, servo),
             **(ADAPTIVE if adaptive else {}),
         )
 
@@ -203,6 +218,19 @@ SETTINGS: tuple[Setting, ...] = (
         "either-adaptive-g0",
         "either-adaptive without the guard (P up to the cycle before)",
         _unguarded,
+        residual=True,
+    ),
+    Setting(
+        "servo-adaptive",
+        "residual-adaptive on the servo law's torque (from the encoders), thresholds fitted "
+        "on calibration runs",
+        _res("residual", adaptive=True, servo=True),
+        residual=True,
+    ),
+    Setting(
+        "either-servo-adaptive",
+        "command-aware OR servo-adaptive",
+        _res("either", True, adaptive=True, servo=True),
         residual=True,
     ),
     Setting(

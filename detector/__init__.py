@@ -12,7 +12,7 @@ numpy/scipy only; no I/O.
 """
 
 from .batch import detect
-from .config import DetectorConfig, Fill, Fusion, Mode, Update, signal_settings
+from .config import DetectorConfig, Fill, Fusion, Mode, ResidualTorque, Update, signal_settings
 from .core import Detector
 from .events import CollisionEvent, EventConfig, EventJoint, EventTracker, PlannedContact
 from .hampel import MAD_SCALE, HampelResult, hampel_filter
@@ -31,6 +31,7 @@ __all__ = [
     "HampelResult",
     "Mode",
     "PlannedContact",
+    "ResidualTorque",
     "Series",
     "StepOutput",
     "Update",

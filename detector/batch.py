@@ -156,7 +156,7 @@ def _residual(
     gate, kp, kv, limit = servo_settings(cfg, shape[1])
     r, valid = residual_series(
         tau, mom, bet, cfg.residual_gain, cfg.residual_median, cfg.dt, gate, kp, kv, limit,
-        q=q, qd=qd, q_des=q_des,
+        q=q, qd=qd, q_des=q_des, torque=cfg.residual_torque,
     )  # fmt: skip
     static = cfg.residual_margin * thr
     cycles = cfg.adaptive_cycles

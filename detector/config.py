@@ -30,6 +30,9 @@ Condition1 = Literal["position", "tracking"]
 GraceTrigger = Literal["jerk", "jerk+start"]
 #: What gives the final flag: the paper's conditions, the momentum residual, or both fused.
 Mode = Literal["conditions", "residual", "either", "both"]
+#: The torque the momentum observer integrates: the servo's current reading, or the fitted
+#: servo law computed from the encoders (docs/detector.md "The servo law's torque").
+ResidualTorque = Literal["reading", "servo"]
 
 # Cost model (docs/detector.md, "Cost limits"; measured by `python -m bench.cost`).
 # A block step's costliest cycle (the threshold recompute) sorts `window` local windows
@@ -139,6 +142,11 @@ class DetectorConfig:
             reading farther than this from the servo law `kp·(q_des − q) − kv·q̇` is
             replaced by the law's value (at most 2 cycles in a row), without delay. Needs
             the two fitted servo terms below.
+        residual_torque: the torque the observer integrates: "reading" (the current
+            sensor's) or "servo": the gate's servo law, computed from the encoders, whose
+            noise is a fraction of the current reading's quantum; a reading farther than
+            `residual_gate` from the law that the gate lets through (the law wrong for a
+            while) stands in for it. Needs `residual_gate`.
         residual_servo_kp: servo law per joint (fitted by `jointguard calibrate`), N·m/rad.
         residual_servo_kv: servo law per joint (fitted by `jointguard calibrate`),
             N·m·s/rad.
@@ -182,6 +190,7 @@ class DetectorConfig:
     residual_threshold: tuple[float, ...] | None = None
     residual_median: int = 5
     residual_gate: tuple[float, ...] | None = None
+    residual_torque: ResidualTorque = "reading"
     residual_servo_kp: tuple[float, ...] | None = None
     residual_servo_kv: tuple[float, ...] | None = None
     residual_servo_limit: tuple[float, ...] | None = None
@@ -288,6 +297,16 @@ class DetectorConfig:
                 positive = name in ("residual_gate", "residual_servo_limit")
                 set_(self, name, _vector(name, value, positive=positive))
         kp, kv = self.residual_servo_kp, self.residual_servo_kv
+        if self.residual_torque not in get_args(ResidualTorque):
+            raise ValueError(
+                f"residual_torque must be one of {get_args(ResidualTorque)}, "
+                f"got {self.residual_torque!r}"
+            )
+        if self.residual_torque == "servo" and self.residual_gate is None:
+            raise ValueError(
+                "residual_torque='servo' needs residual_gate, residual_servo_kp and "
+                "residual_servo_kv (the fitted servo law; `jointguard calibrate` writes them)"
+            )
         if self.residual_gate is not None:
             if kp is None or kv is None:
                 raise ValueError(

@@ -142,11 +142,12 @@ class Detector:
             self._obs = None
         elif self._obs is None or self._obs.median != cfg.residual_median:
             self._obs = ResidualObserver(
-                self._n, cfg.residual_gain, cfg.residual_median, cfg.dt, *servo
-            )
+                self._n, cfg.residual_gain, cfg.residual_median, cfg.dt, *servo,
+                torque=cfg.residual_torque,
+            )  # fmt: skip
         else:
             self._obs.set_gain(cfg.residual_gain, cfg.dt)
-            self._obs.set_servo(*servo)
+            self._obs.set_servo(*servo, torque=cfg.residual_torque)
 
     def _limit(self, r: np.ndarray, own: np.ndarray | None) -> np.ndarray:
         """This cycle's limit on |r| (`residual_limit`, the same values), `own` the grace

@@ -28,6 +28,13 @@ reading is only taken for a glitch if it is also farther than the gate from the 
 kept reading: a servo pinned at its torque limit departs from the (unclipped) law, not
 from its previous reading.
 
+The servo law's torque (`torque = "servo"`, needs the gate): the observer integrates
+`τ_pred` rather than the reading wherever the reading is within the gate of it, and the
+gated reading elsewhere (a glitch: `τ_pred` again; a law wrong for a while, e.g. a servo
+pinned at its limit: the reading). A position servo's torque is its law of the encoder
+readings, whose noise (a few encoder counts times `kp`) is a fraction of the current
+reading's quantum: an impact's momentum stands out of a much quieter residual.
+
 A joint's flag: `|r_k| > L_j,k`, its limit `L = margin · threshold_j` (N·m, per joint,
 fitted on contact-free runs by `jointguard calibrate`). The adaptive limit (option, factor
 `c = residual_adaptive > 0`): with `P_j,k` the largest `|r_j|` of the `W` outputs before
@@ -66,6 +73,7 @@ __all__ = [
     "recent_peak",
     "residual_limit",
     "residual_series",
+    "servo_torque",
 ]
 
 #: Readings replaced in a row at most by the servo gate (glitches are single samples; two in a
@@ -88,11 +96,20 @@ def gate_torque(
     return np.where(bad, pred, tau), np.where(keep, tau, kept), np.where(bad, run + 1, 0)
 
 
+def servo_torque(tau: np.ndarray, pred: np.ndarray, gated: np.ndarray, gate: np.ndarray):
+    """The observer's torque with `torque = "servo"`: the law `pred` where the reading `tau`
+    is within `gate` of it, the gated reading `gated` elsewhere (NaN readings stay NaN)."""
+    with np.errstate(invalid="ignore"):
+        return np.where(np.abs(tau - pred) <= gate, pred, gated)
+
+
 class _Servo:
     """The gate's servo law: per-joint `kp`, `kv` (N·m/rad, N·m·s/rad), `gate` (N·m) and
-    the servo's torque `limit` (N·m; None: unlimited)."""
+    the servo's torque `limit` (N·m; None: unlimited); `torque` "servo": the law is the
+    observer's torque (`servo_torque`)."""
 
-    def __init__(self, gate, kp, kv, limit=None) -> None:
+    def __init__(self, gate, kp, kv, limit=None, torque: str = "reading") -> None:
+        self.use_law = torque == "servo"
         self.gate = np.asarray(gate, dtype=float)
         self.kp = np.asarray(kp, dtype=float)
         self.kv = np.asarray(kv, dtype=float)
@@ -132,9 +149,11 @@ class ResidualObserver:
         servo_kp: np.ndarray | None = None,
         servo_kv: np.ndarray | None = None,
         servo_limit: np.ndarray | None = None,
+        *,
+        torque: str = "reading",
     ) -> None:
         self.n = int(n)
-        self.servo = None if gate is None else _Servo(gate, servo_kp, servo_kv, servo_limit)
+        self.servo = None if gate is None else _Servo(gate, servo_kp, servo_kv, servo_limit, torque)
         self._run = np.zeros(self.n, dtype=np.int64)
         self._kept = np.full(self.n, np.nan)  # last reading the gate let through (or its stand-in)
         self.median = int(median)
@@ -150,9 +169,12 @@ class ResidualObserver:
         self.gain, self.dt = float(gain), float(dt)
         self.a = math.exp(-self.gain * self.dt)
 
-    def set_servo(self, gate=None, servo_kp=None, servo_kv=None, servo_limit=None) -> None:
-        """Change the servo gate from the next cycle on (None: off)."""
-        self.servo = None if gate is None else _Servo(gate, servo_kp, servo_kv, servo_limit)
+    def set_servo(
+        self, gate=None, servo_kp=None, servo_kv=None, servo_limit=None, *, torque="reading"
+    ) -> None:
+        """Change the servo gate (and the observer's torque) from the next cycle on (None:
+        off)."""
+        self.servo = None if gate is None else _Servo(gate, servo_kp, servo_kv, servo_limit, torque)
 
     def step(
         self,
@@ -167,9 +189,11 @@ class ResidualObserver:
         `valid` (n,) bool, whether each joint's observer was updated this step. `q`, `qd`,
         `q_des` (n,) feed the servo gate (when it is on)."""
         if self.servo is not None:
-            tau, self._kept, self._run = gate_torque(
-                tau, self.servo.predict(q, qd, q_des), self._kept, self.servo.gate, self._run
+            pred = self.servo.predict(q, qd, q_des)
+            gated, self._kept, self._run = gate_torque(
+                tau, pred, self._kept, self.servo.gate, self._run
             )
+            tau = servo_torque(tau, pred, gated, self.servo.gate) if self.servo.use_law else gated
         buf = self._buf
         buf[:, :-1] = buf[:, 1:]
         buf[0, -1], buf[1, -1], buf[2, -1] = tau, p, beta
@@ -203,6 +227,8 @@ def residual_series(
     q: np.ndarray | None = None,
     qd: np.ndarray | None = None,
     q_des: np.ndarray | None = None,
+    *,
+    torque: str = "reading",
 ) -> tuple[np.ndarray, np.ndarray]:
     """`(r, valid)`, each `(T, n)`, over a whole run: `ResidualObserver.step` row by row,
     with the element-wise work done on whole arrays (the recursions are loops of `(n,)`
@@ -222,7 +248,7 @@ def residual_series(
             kept = np.full(n, np.nan)
             for k in range(n_cycles):
                 gated[k], kept, run = gate_torque(tau[k], pred[k], kept, servo.gate, run)
-        tau = gated
+        tau = servo_torque(tau, pred, gated, servo.gate) if torque == "servo" else gated
     w = int(median)
     d = (w - 1) // 2
     r_out = np.zeros((n_cycles, n))

@@ -385,9 +385,11 @@ def detector_calibration(mounted: bool = True, *, residual: bool = False) -> dic
       cannot feed itself.
 
     The residual part: the observer of ``jointguard calibrate`` (servo-lag terms, glitch
-    gate) and per-joint thresholds, 1.5 × the largest contact-free residual over all the
-    calibration runs, lowered outside a grace to 3 × a joint's largest residual of the
-    last 0.5 s (``residual_adaptive``, at least 0.1 N·m).
+    gate) integrating the fitted servo law's torque rather than the quantised reading
+    (``residual_torque = "servo"``), and per-joint thresholds, 1.5 × that residual's
+    largest contact-free value on the campaign's calibration runs, lowered outside a grace
+    to 3 × a joint's largest residual of the last 0.5 s (``residual_adaptive``, at least
+    0.1 N·m).
     """
     return dict(_shipped(mounted)) if residual else signal_settings(_shipped(mounted))
 

@@ -258,6 +258,8 @@ def test_setting_applies_live(api):
         ({"hampel_window": 4}, "hampel_window"),
         ({"window": 30, "hampel_window": 31}, "hampel_window"),
         ({"fusion": "some"}, "fusion"),
+        ({"residual_torque": "current"}, "residual_torque"),
+        ({"residual_gate": None}, "residual_gate"),  # the servo law's torque needs it
         ({"n_sigmas": -1}, "n_sigmas"),
         ({"scale": [1, 1]}, "scale"),
         ({"policy": "freeze"}, "policy"),

@@ -1,10 +1,17 @@
 """`jointguard calibrate`: fitted thresholds in a settings file that the monitor takes."""
 
 import argparse
+import dataclasses
 
 import numpy as np
 
-from app.calibrate import add_calibrate_arguments, run_calibrate, simulate_run
+from app.calibrate import (
+    CalibrationConfig,
+    add_calibrate_arguments,
+    calibrate,
+    run_calibrate,
+    simulate_run,
+)
 from app.settings import load_settings
 from detector import DetectorConfig, detect
 from sim import robot
@@ -70,6 +77,8 @@ def test_calibrate_refuses_bad_options(tmp_path, capsys):
     assert "empty item" in capsys.readouterr().err
     assert run_calibrate(_args("--out", str(out), "--motions", "teleop,teleop")) == 2
     assert "given twice" in capsys.readouterr().err
+    assert run_calibrate(_args("--out", str(out), "--torque", "servo", "--no-gate")) == 2
+    assert "needs the servo gate" in capsys.readouterr().err
     assert not out.exists()
     # An output it could not write is refused before minutes of simulation, and no
     # directory is made but the default's (configs/).
@@ -78,3 +87,28 @@ def test_calibrate_refuses_bad_options(tmp_path, capsys):
     assert "no such directory" in capsys.readouterr().err and not (tmp_path / "a").exists()
     assert run_calibrate(_args("--out", str(tmp_path))) == 2
     assert "is a directory" in capsys.readouterr().err
+
+
+def test_calibrate_on_the_servo_law_fits_a_quieter_residual_and_writes_it(tmp_path, capsys):
+    base = CalibrationConfig(
+        seeds=(1,), motions=("idle", "wave", "teleop"), seconds=3.0, teleop_seconds=4.0
+    )
+    reading = calibrate(base)
+    servo = calibrate(dataclasses.replace(base, torque="servo"))
+    # The same runs: the law's torque has no current quantum, so the contact-free residual
+    # is smaller on most joints (a no-op option would give equal numbers).
+    assert (servo.max_abs < reading.max_abs).mean() > 0.8
+    assert np.median(servo.max_abs) < 0.9 * np.median(reading.max_abs)
+    out = tmp_path / "servo.toml"
+    argv = ["--out", str(out), "--seeds", "1", "--motions", "idle,wave", "--torque", "servo"]
+    assert run_calibrate(_args(*argv, "--seconds", "3")) == 0
+    cfg = DetectorConfig(**load_settings(out).detector)
+    assert cfg.residual_torque == "servo" and cfg.residual_gate is not None
+    run = simulate_run("wave", seed=42, seconds=3.0)
+    kw = {"momentum": run["momentum"], "beta": run["beta"]}
+    quiet = detect(run["q"], run["qd"], run["tau"], run["q_des"], cfg, **kw)
+    assert not quiet.collision[125:].any()
+    on_reading = detect(
+        run["q"], run["qd"], run["tau"], run["q_des"], cfg.replace(residual_torque="reading"), **kw
+    )
+    assert not np.array_equal(quiet.residual, on_reading.residual)  # the option is live

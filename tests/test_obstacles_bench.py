@@ -18,3 +18,16 @@ def test_one_scenario_gives_a_detected_contact_and_the_reaction_lowers_its_peak(
     assert all(s["recall"] == 1.0 for s in summary)
     text = report(rows, summary, 1.0)
     assert "| default | hold | 1 | 0 | 1.00 |" in text
+
+
+def test_a_stand_in_inside_the_arm_is_not_clear_and_does_not_stop_the_campaign():
+    import numpy as np
+
+    from bench.quality_obstacles import _clear_at_start
+    from sim import SimConfig, Simulator
+
+    s = Simulator(SimConfig())
+    elbow = s.data.xpos[s.model.body("r_arm_el_y_link").id].copy()
+    # Deep inside a link: the simulator refuses the placement; the campaign moves on.
+    assert not _clear_at_start("box", (0.25, 0.3, 0.3), elbow)
+    assert _clear_at_start("sphere", (0.08,), elbow + np.array([1.0, 0.0, 0.0]))

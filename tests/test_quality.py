@@ -33,6 +33,8 @@ def test_the_quick_campaign_writes_a_report_with_every_setting(campaign):
         "either",
         "residual-adaptive",
         "either-adaptive",
+        "servo-adaptive",
+        "either-servo-adaptive",
         "torque-contact",
         "torque-collision",
     ):

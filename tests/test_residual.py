@@ -87,17 +87,21 @@ finite_or_not = st.one_of(
         elements=finite_or_not,
     ),
     median=st.sampled_from([1, 3]),
+    torque=st.sampled_from(["reading", "servo"]),
 )
-def test_gated_streaming_equals_batch_bit_for_bit(data, median):
+def test_gated_streaming_equals_batch_bit_for_bit(data, median, torque):
     tau, p, beta, q, qd, q_des = (data[:, i] for i in range(6))
     n = tau.shape[1]
     gate, kp, kv = np.full(n, 5.0), np.full(n, 2.0), np.full(n, 0.5)
-    obs = ResidualObserver(n, 50.0, median, DT, gate, kp, kv)
+    obs = ResidualObserver(n, 50.0, median, DT, gate, kp, kv, torque=torque)
     rs = np.array(
         [obs.step(tau[k], p[k], beta[k], q[k], qd[k], q_des[k])[0] for k in range(len(tau))]
     )
-    rb, _ = residual_series(tau, p, beta, 50.0, median, DT, gate, kp, kv, None, q, qd, q_des)
+    rb, _ = residual_series(
+        tau, p, beta, 50.0, median, DT, gate, kp, kv, None, q, qd, q_des, torque=torque
+    )
     np.testing.assert_array_equal(rs, rb)
+    assert np.isfinite(rb).all()
     assert np.isfinite(rb).all()
 
 
@@ -470,3 +474,52 @@ def test_adaptive_history_restarts_when_its_length_changes():
 def test_adaptive_options_are_validated(kw, needle):
     with pytest.raises(ValueError, match=needle):
         DetectorConfig(**kw)
+
+
+def test_servo_torque_integrates_the_law_not_the_quantised_reading():
+    tau, p, beta = _ramp()
+    n = tau.shape[1]
+    q, qd, q_des = np.zeros_like(tau), np.zeros_like(tau), tau / 100.0
+    gate, kp, kv = np.full(n, 1.0), np.full(n, 100.0), np.zeros(n)
+    # A current sensor with a coarse quantum: the law (the same torque from the encoders)
+    # carries none of its rounding error.
+    coarse = np.round(tau / 0.077) * 0.077
+    law_args = (50.0, 1, DT, gate, kp, kv, None, q, qd, q_des)
+    r_read, _ = residual_series(coarse, p, beta, *law_args)
+    r_law, _ = residual_series(coarse, p, beta, *law_args, torque="servo")
+    exact, _ = residual_series(tau, p, beta, 50.0, 1, DT)
+    np.testing.assert_allclose(r_law, exact, atol=1e-9)
+    assert np.abs(r_read - exact)[50:].max() > 0.01  # the reading's rounding is in r
+    # The push (from cycle 200) is the residual's, whatever the torque it integrates.
+    assert r_law[260:].min() > 0.9
+    # Pinned at a limit the law does not know: the reading departs slowly, the gate lets
+    # it through, and servo mode takes it (the law is wrong there, the reading is not).
+    pinned = tau.copy()
+    pinned[200:, 0] = pinned[200, 0]
+    r, _ = residual_series(pinned, p, beta, *law_args, torque="servo")
+    ref, _ = residual_series(pinned, p, beta, 50.0, 1, DT)
+    far = np.abs(pinned[:, 0] - tau[:, 0]) > 1.0
+    assert far.any()
+    np.testing.assert_allclose(r[-1, 0], ref[-1, 0], atol=0.05)
+    # A glitch is neither the law's nor passed through: removed, as by the gate.
+    glitchy = tau.copy()
+    glitchy[100, 1] += 30.0
+    r, _ = residual_series(glitchy, p, beta, *law_args, torque="servo")
+    np.testing.assert_allclose(r, exact, atol=1e-9)
+
+
+def test_servo_torque_needs_the_fitted_law_and_names_its_options():
+    thr = (1.0, 1.0)
+    with pytest.raises(ValueError, match="residual_torque='servo' needs residual_gate"):
+        DetectorConfig(mode="residual", residual_threshold=thr, residual_torque="servo")
+    with pytest.raises(ValueError, match=r"residual_torque must be one of \('reading', 'servo'\)"):
+        DetectorConfig(mode="residual", residual_threshold=thr, residual_torque="law")
+    cfg = DetectorConfig(
+        mode="residual",
+        residual_threshold=thr,
+        residual_torque="servo",
+        residual_gate=(1.0, 1.0),
+        residual_servo_kp=(10.0, 10.0),
+        residual_servo_kv=(1.0, 1.0),
+    )
+    assert DetectorConfig.from_dict(cfg.to_dict()) == cfg

@@ -87,6 +87,38 @@ def test_residual_is_small_in_free_motion_and_rises_on_a_hit(dyn, free_runs):
     assert peak[ARM].max() > 5.0
 
 
+def test_servo_law_residual_is_quieter_in_free_motion_and_rises_on_a_hit(dyn, free_runs):
+    det = tomllib.loads(SHIPPED.read_text())["detector"]
+    servo = [np.array(det[k]) for k in ("residual_gate", "residual_servo_kp")]
+    servo += [np.array(det[k]) for k in ("residual_servo_kv", "residual_servo_limit")]
+
+    def series(x, p, b, torque):
+        return residual_series(
+            x["tau"], p, b, 100.0, 1, 0.008, *servo, q=x["q"], qd=x["qd"], q_des=x["q_des"],
+            torque=torque,
+        )[0]  # fmt: skip
+
+    quiet = {t: np.zeros(len(robot.JOINTS)) for t in ("reading", "servo")}
+    for run in free_runs.values():
+        for t in quiet:
+            r = series(run, run["momentum"], run["beta"], t)
+            quiet[t] = np.maximum(quiet[t], np.abs(r[125:]).max(axis=0))
+    # Free motion, teleop included: no reading quantum in the law, so most joints are
+    # quieter, and none is far louder (the model's error is the same in both).
+    assert (quiet["servo"] < quiet["reading"]).mean() > 0.7
+    assert (quiet["servo"] < 1.5 * quiet["reading"] + 0.05).all()
+    s = Simulator(SimConfig(seed=7, motion="wave"))
+    s.hit("r_arm_wr_p_link", intensity="medium", at=1.5)
+    x = _arrays(s.run(2.2))
+    p, b = offline_terms(x, model=dyn)
+    r = series(x, p, b, "servo")
+    t_c = s.hits[0].t_contact
+    window = slice(round(t_c / 0.008), round((t_c + 0.1) / 0.008))
+    peak = np.abs(r[window]).max(axis=0)
+    assert (peak[ARM] > 3 * np.maximum(quiet["servo"][ARM], 0.3)).sum() >= 2
+    assert peak[ARM].max() > 5.0
+
+
 def test_shipped_calibration_flags_a_light_hit_and_nothing_else(dyn):
     det = tomllib.loads(SHIPPED.read_text())["detector"]
     cfg = DetectorConfig(**det)

@@ -22,6 +22,7 @@ def test_the_shipped_default_is_either_with_per_joint_residual_thresholds(mounte
     assert full.mode == "either" and full.uses_residual
     thr = np.asarray(full.residual_threshold)
     assert thr.shape == (len(robot.JOINTS),) and (thr >= 0.1).all()
+    assert full.residual_torque == "servo" and full.residual_gate is not None
     signals = DetectorConfig(**detector_calibration(mounted))
     assert signals.mode == "conditions" and not signals.uses_residual
     # the signal part is exactly the conditions half of the fused setting

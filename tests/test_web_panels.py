@@ -340,6 +340,20 @@ def test_a_zero_outlier_limit_is_warned_of_beside_its_input(viser_server):
     assert warn.visible
 
 
+def test_the_torque_reading_is_warned_of_under_thresholds_fitted_on_the_servo_law(viser_server):
+    from sim.robot import detector_calibration
+    from web.panels.settings import SettingsPanel
+
+    shipped = DetectorConfig(**detector_calibration(residual=True)).to_dict()
+    assert shipped["residual_torque"] == "servo"
+    panel = SettingsPanel(viser_server.gui, None, None, shipped, disabled=True)  # type: ignore[arg-type]
+    panel.sync(shipped, force=True)
+    warn = panel._warn["residual_torque"]
+    assert not warn.visible
+    panel.sync({**shipped, "residual_torque": "reading"}, force=True)
+    assert warn.visible and "flag at rest" in warn.content
+
+
 def test_the_plots_follow_the_hit_links_joint_of_a_chain_flagged_at_once(viser_server):
     from web.config import ViewerConfig
     from web.shared import SharedPanels

@@ -59,6 +59,12 @@ LABELS: dict[str, Label] = {
     "residual_gain": Label("residual observer gain K", "1/s", "bandwidth"),
     "residual_margin": Label("residual margin", "× threshold", "flag iff |r| > margin·thr"),
     "residual_median": Label("residual glitch median", "samples", "odd, 1 = off"),
+    "residual_torque": Label(
+        "residual torque source",
+        "",
+        "reading: the current sensor · servo: the fitted servo law; the thresholds belong "
+        "to the source they were fitted on",
+    ),
     "residual_adaptive": Label(
         "adaptive residual limit", "× recent |r|", "0 = off; never above margin·thr"
     ),
@@ -74,6 +80,9 @@ LABELS: dict[str, Label] = {
 WARNINGS: dict[tuple[str, str], str] = {
     ("fusion", "any"): "⚠ any one condition flags: the whole robot flags at rest (noise).",
     ("mode", "residual"): "⚠ the paper's conditions are ignored in this mode.",
+    ("residual_torque", "reading"): "⚠ the simulator's shipped thresholds are fitted on the "
+    "servo law's residual: on the reading they flag at rest (configs/residual.toml has "
+    "thresholds fitted on the reading).",
     ("n_sigmas", "0.0"): "⚠ 0: every torque sample off its local median is an outlier "
     "(the filter replaces nearly all of them).",
 }
