@@ -438,7 +438,8 @@ def add_calibrate_arguments(p) -> None:
         "--torque",
         default=d.torque,
         choices=get_args(ResidualTorque),
-        help="torque the observer integrates: the reading (default) or the fitted servo law",
+        help="torque the observer integrates: the reading (default) or the fitted servo law "
+        "(what the simulator's shipped default uses: thresholds are fitted on that residual)",
     )
 
 
