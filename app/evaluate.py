@@ -292,18 +292,6 @@ def _residual_terms(rec: Any, cfg: Any) -> tuple[np.ndarray, np.ndarray]:
     return offline_terms({"q": rec.q, "qd": rec.qd, "q_des": rec.q_des}, mounted=True, dt=cfg.dt)
 
 
-def _comparable_from(rec: Any, cfg: Any) -> int:
-    """The first cycle from which a fresh detector can match the recorded one: 0 for a file
-    that starts with its session; else once it is ready (on the recorded blocks)."""
-    from recordings.replay import phase_row
-
-    held = rec.metadata.get("detector_samples_held", 0)
-    if not held:
-        return 0
-    row = phase_row(rec) if cfg.update == "block" else -1
-    return min(rec.n_cycles, cfg.window + max(row, 0))
-
-
 def _closing_cycle(t: np.ndarray, t_last: float, quiet: float) -> int:
     """The first cycle at which `t - t_last >= quiet` (as the tracker computes it)."""
     j = int(np.searchsorted(t, t_last + quiet))
@@ -331,7 +319,9 @@ def evaluate_recording(
     evs = _events(rec, series, options)
     recorded = None
     if rec.flags is not None:
-        start = _comparable_from(rec, cfg)
+        from recordings.replay import comparable_from
+
+        start = comparable_from(rec, cfg)
         same = (series.collision == rec.flags).all(axis=1)[start:]
         recorded = {
             "events": len(rec.events),

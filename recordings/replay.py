@@ -41,6 +41,7 @@ __all__ = [
     "ReplaySource",
     "TransportAction",
     "check_speed",
+    "comparable_from",
     "phase_row",
 ]
 
@@ -414,6 +415,23 @@ def phase_row(rec: Recording) -> int:
         return -1
     row = (-held) % int(window)
     return row if row else -1
+
+
+def comparable_from(rec: Recording, cfg: Any) -> int:
+    """The first row from which a fresh detector of settings `cfg` (a `DetectorConfig`) can
+    give the recorded flags: 0 for a file that starts with its session; for one started
+    mid-session (the live detector was warm), once the fresh one is ready (on the recorded
+    blocks: `phase_row`) and, with the residual's adaptive limit, once that limit has its
+    `W + G` cycles of history (before, a fresh limit is the static one where the live one
+    was already lowered)."""
+    held = rec.metadata.get("detector_samples_held", 0)
+    if not held:
+        return 0
+    row = phase_row(rec) if cfg.update == "block" else -1
+    warm = cfg.window
+    if cfg.uses_residual:
+        warm = max(warm, cfg.adaptive_cycles + cfg.adaptive_guard_cycles)
+    return min(rec.n_cycles, warm + max(row, 0))
 
 
 _HIT_TIMES = ("t", "t_request", "t_launch", "t_contact", "t_end")

@@ -59,7 +59,10 @@ def test_json_report_with_an_unreadable_file_among_good_ones(files, tmp_path, ca
     assert ours["settings"]["floor"][0] > 0  # the recorded (calibrated) settings were used
     rec = ours["recorded"]
     assert rec["flagged_cycles"] > 0 and rec["identical"] and rec["cycles_differing"] == 0
-    assert rec["compared_from_cycle"] <= 2 * ours["settings"]["window"]
+    # From the fresh detector's readiness on the recorded blocks and its residual's warm-up.
+    cfg = DetectorConfig(**ours["settings"])
+    warm = max(cfg.window, cfg.adaptive_cycles + cfg.adaptive_guard_cycles)
+    assert warm <= rec["compared_from_cycle"] < warm + cfg.window
 
 
 def test_all_readable_exits_0_and_prints_events(files, capsys):

@@ -18,7 +18,7 @@ from app.session import Session
 from app.settings import AppSettings
 from detector import DetectorConfig, detect
 from recordings.loader import read_any
-from recordings.replay import ReplaySource
+from recordings.replay import ReplaySource, comparable_from
 
 LOOPBACK = "http://127.0.0.1"  # the API only answers requests for a loopback Host
 HITS = ((1.2, "r_arm_wr_p_link"), (2.6, "l_arm_el_y_link"))
@@ -73,16 +73,17 @@ def test_a_session_recorded_by_the_recorder_replays_to_its_own_flags(tmp_path, u
     """Recorded live from mid-session (the live detector was warm; with block updates its
     blocks began wherever its sample count said, which the file's `detector_samples_held`
     tells the replay), read back from MCAP, replayed: identical once a fresh detector is
-    ready on the same blocks (at most two windows in)."""
+    ready on the same blocks (at most two windows in) and its residual's adaptive limit has
+    its history."""
     settings = AppSettings(fast=True, policy="monitor", record_dir=tmp_path)
     with Session(settings) as live:
         live.set_config({"update": update}, sender="test")
         wait_for(lambda: live.t > 0.2, timeout=30)
         live.start_recording(sender="test")
         t0 = live.t
-        wait_for(lambda: live.t > t0 + 0.6, timeout=30)
+        wait_for(lambda: live.t > t0 + 1.0, timeout=30)  # the hit after the warm-up
         live.hit("r_arm_wr_p_link", intensity="hard", sender="test")
-        wait_for(lambda: live.t > t0 + 2.2, timeout=60)
+        wait_for(lambda: live.t > t0 + 2.6, timeout=60)
         live.stop_recording(sender="test")
     (path,) = tmp_path.glob("*.mcap")
     recorded = read_any(path)
@@ -95,10 +96,16 @@ def test_a_session_recorded_by_the_recorder_replays_to_its_own_flags(tmp_path, u
         run_to_end(s)
     m = int(recorded.settings["window"])
     held = recorded.metadata["detector_samples_held"]
-    ready = m + ((-held) % m if update == "block" else 0)
+    cfg = DetectorConfig(**recorded.settings)
+    # Ready on the recorded blocks, and the residual's adaptive limit warm (W + G cycles).
+    warm = max(m, cfg.adaptive_cycles + cfg.adaptive_guard_cycles)
+    assert cfg.uses_residual and warm > m
+    ready = warm + ((-held) % m if update == "block" else 0)
+    assert comparable_from(recorded, cfg) == ready
     new = np.array([r[1] for r in sink.rows])
     assert len(new) == recorded.n_cycles
-    assert np.array_equal(new[ready:], recorded.flags[ready:])
+    differ = np.argwhere(new[ready:] != recorded.flags[ready:]) + np.array([ready, 0])
+    assert not len(differ), f"(cycle, joint) differing: {differ[:10].tolist()}"
     assert recorded.flags[ready:].any()  # the hit lies after that: something to compare
 
 
