@@ -32,6 +32,7 @@ import httpx
 import numpy as np
 from websockets.asyncio.client import connect as ws_connect
 
+from app.settings import settings_toml
 from app.testing import CHROMIUM, CHROMIUM_FLAGS, ServerProcess
 from detector import Mode
 
@@ -153,11 +154,17 @@ def main() -> None:
 
     n_cycles = min(int(args.duration * args.rate) + 2000, 100_000)
     cfg = Path(tempfile.mkdtemp(prefix="jg-bench-")) / "bench.toml"
-    text = f"[app]\nhealth_window = {n_cycles}\n"  # statistics over the whole run
-    detector = {k: v for k, v in (("update", args.update), ("mode", args.mode)) if v}
-    if detector:
-        text += "[detector]\n" + "".join(f'{k} = "{v}"\n' for k, v in detector.items())
-    cfg.write_text(text)
+    detector: dict[str, Any] = {
+        k: v for k, v in (("update", args.update), ("mode", args.mode)) if v
+    }
+    if args.mode not in (None, "conditions"):  # a residual mode: the shipped residual settings
+        from sim.robot import detector_calibration
+
+        shipped = detector_calibration(True, residual=True)
+        detector = {**{k: v for k, v in shipped.items() if k.startswith("residual_")}, **detector}
+    # The statistics over the whole run.
+    tables = {"app": {"health_window": n_cycles}, "detector": detector}
+    cfg.write_text(settings_toml(tables))
     srv_args = ["--config", str(cfg), "--policy", args.policy, "--rate", f"{args.rate:g}"]
     if args.headless:
         srv_args.append("--headless")
