@@ -162,8 +162,7 @@ def main() -> None:
 
         shipped = detector_calibration(True, residual=True)
         detector = {**{k: v for k, v in shipped.items() if k.startswith("residual_")}, **detector}
-    # The statistics over the whole run.
-    tables = {"app": {"health_window": n_cycles}, "detector": detector}
+    tables = {"app": {"health_window": n_cycles}, "detector": detector}  # stats: the whole run
     cfg.write_text(settings_toml(tables))
     srv_args = ["--config", str(cfg), "--policy", args.policy, "--rate", f"{args.rate:g}"]
     if args.headless:

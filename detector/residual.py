@@ -56,12 +56,16 @@ operations in the same order: identical bit for bit.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.ndimage import maximum_filter1d
 
 from . import _kernel
 from .arrays import check_sample
+
+if TYPE_CHECKING:
+    from .config import ResidualTorque
 
 __all__ = [
     "MAX_GATED",
@@ -108,7 +112,7 @@ class _Servo:
     the servo's torque `limit` (N·m; None: unlimited); `torque` "servo": the law is the
     observer's torque (`servo_torque`)."""
 
-    def __init__(self, gate, kp, kv, limit=None, torque: str = "reading") -> None:
+    def __init__(self, gate, kp, kv, limit=None, torque: ResidualTorque = "reading") -> None:
         self.use_law = torque == "servo"
         self.gate = np.asarray(gate, dtype=float)
         self.kp = np.asarray(kp, dtype=float)
@@ -150,7 +154,7 @@ class ResidualObserver:
         servo_kv: np.ndarray | None = None,
         servo_limit: np.ndarray | None = None,
         *,
-        torque: str = "reading",
+        torque: ResidualTorque = "reading",
     ) -> None:
         self.n = int(n)
         self.servo = None if gate is None else _Servo(gate, servo_kp, servo_kv, servo_limit, torque)
@@ -170,7 +174,13 @@ class ResidualObserver:
         self.a = math.exp(-self.gain * self.dt)
 
     def set_servo(
-        self, gate=None, servo_kp=None, servo_kv=None, servo_limit=None, *, torque="reading"
+        self,
+        gate=None,
+        servo_kp=None,
+        servo_kv=None,
+        servo_limit=None,
+        *,
+        torque: ResidualTorque = "reading",
     ) -> None:
         """Change the servo gate (and the observer's torque) from the next cycle on (None:
         off)."""
@@ -228,7 +238,7 @@ def residual_series(
     qd: np.ndarray | None = None,
     q_des: np.ndarray | None = None,
     *,
-    torque: str = "reading",
+    torque: ResidualTorque = "reading",
 ) -> tuple[np.ndarray, np.ndarray]:
     """`(r, valid)`, each `(T, n)`, over a whole run: `ResidualObserver.step` row by row,
     with the element-wise work done on whole arrays (the recursions are loops of `(n,)`

@@ -39,6 +39,17 @@ def free_runs():
     return {m: simulate_run(m, seed=7, seconds=3.0) for m in ("wave", "teleop")}
 
 
+@pytest.fixture(scope="module")
+def wave_hit(dyn):
+    """A medium hit on the right wrist while waving (seed 7): signals, the perturbed
+    model's terms and the contact time."""
+    s = Simulator(SimConfig(seed=7, motion="wave"))
+    s.hit("r_arm_wr_p_link", intensity="medium", at=1.5)
+    x = _arrays(s.run(2.2))
+    p, b = offline_terms(x, model=dyn)
+    return x, p, b, s.hits[0].t_contact
+
+
 def test_the_model_is_perturbed_by_10_to_20_percent(dyn):
     true = Simulator(SimConfig()).model
     for name in ("r_arm_el_y_link", "pelvis_link", "r_leg_kn_p_link"):
@@ -69,28 +80,24 @@ def test_exact_model_balances_the_true_dynamics():
     assert np.ptp(tau[125:, robot.JOINT_IDS.index(7)]) > 2.0
 
 
-def test_residual_is_small_in_free_motion_and_rises_on_a_hit(dyn, free_runs):
+def test_residual_is_small_in_free_motion_and_rises_on_a_hit(free_runs, wave_hit):
     quiet = np.zeros(len(robot.JOINTS))
     for run in free_runs.values():
         r, _ = residual_series(run["tau"], run["momentum"], run["beta"], 50.0, 5, 0.008)
         quiet = np.maximum(quiet, np.abs(r[125:]).max(axis=0))
     assert quiet.max() < 2.5  # N·m: the perturbed model's error while moving, teleop included
-    s = Simulator(SimConfig(seed=7, motion="wave"))
-    s.hit("r_arm_wr_p_link", intensity="medium", at=1.5)
-    x = _arrays(s.run(2.2))
-    p, b = offline_terms(x, model=dyn)
+    x, p, b, t_c = wave_hit
     r, _ = residual_series(x["tau"], p, b, 50.0, 5, 0.008)
-    t_c = s.hits[0].t_contact
     window = slice(round(t_c / 0.008), round((t_c + 0.1) / 0.008))
     peak = np.abs(r[window]).max(axis=0)
     assert (peak[ARM] > 3 * np.maximum(quiet[ARM], 0.3)).sum() >= 2
     assert peak[ARM].max() > 5.0
 
 
-def test_servo_law_residual_is_quieter_in_free_motion_and_rises_on_a_hit(dyn, free_runs):
+def test_servo_law_residual_is_quieter_in_free_motion_and_rises_on_a_hit(free_runs, wave_hit):
     det = tomllib.loads(SHIPPED.read_text())["detector"]
-    servo = [np.array(det[k]) for k in ("residual_gate", "residual_servo_kp")]
-    servo += [np.array(det[k]) for k in ("residual_servo_kv", "residual_servo_limit")]
+    keys = ("residual_gate", "residual_servo_kp", "residual_servo_kv", "residual_servo_limit")
+    servo = [np.array(det[k]) for k in keys]
 
     def series(x, p, b, torque):
         return residual_series(
@@ -107,12 +114,8 @@ def test_servo_law_residual_is_quieter_in_free_motion_and_rises_on_a_hit(dyn, fr
     # quieter, and none is far louder (the model's error is the same in both).
     assert (quiet["servo"] < quiet["reading"]).mean() > 0.7
     assert (quiet["servo"] < 1.5 * quiet["reading"] + 0.05).all()
-    s = Simulator(SimConfig(seed=7, motion="wave"))
-    s.hit("r_arm_wr_p_link", intensity="medium", at=1.5)
-    x = _arrays(s.run(2.2))
-    p, b = offline_terms(x, model=dyn)
+    x, p, b, t_c = wave_hit
     r = series(x, p, b, "servo")
-    t_c = s.hits[0].t_contact
     window = slice(round(t_c / 0.008), round((t_c + 0.1) / 0.008))
     peak = np.abs(r[window]).max(axis=0)
     assert (peak[ARM] > 3 * np.maximum(quiet["servo"][ARM], 0.3)).sum() >= 2
