@@ -212,5 +212,15 @@ def warm() -> float | None:
         z = np.zeros((5, 1))
         impl.gate_run(z, z, np.ones(1), 2, np.empty_like(z))
         impl.observer_run(np.zeros((5, 1), dtype=bool), z, 0.5, np.empty_like(z))
+        # The streaming residual's step (`residual.ResidualObserver`, `RecentPeak`).
+        v, b = np.zeros(1), np.zeros(1, dtype=bool)
+        impl.observer_step(
+            np.zeros((4, 1)), v, v, np.zeros((4, 1)), 0, 2, np.zeros((3, 1, 1)), np.zeros(1),
+            np.zeros(1, dtype=np.int64), np.zeros((3, 1)), 1, 0.5, 0.008, np.empty(1), b,
+        )  # fmt: skip
+        static = np.ones(1)
+        static.setflags(write=False)
+        impl.limit_step(np.zeros((2, 1)), 0, True, 1, v, b, static, 3.0, 0.1, True, v.copy(), b)
+        impl.grace_any(np.zeros((4, 1, 4)), 0, v, prm, iprm)
         _warm_s = time.perf_counter() - t0
     return _warm_s

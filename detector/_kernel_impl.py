@@ -1,6 +1,6 @@
 """The compiled detector kernel: the conditions of spec §2-3, §6, §9 as scalar loops
-(`run`), and the residual's two recursions over cycles in batch (`gate_run`,
-`observer_run`: `detector.residual.residual_series`).
+(`run`), a streaming cycle's grace (`grace_any`), and the residual's compiled functions
+(`detector._kernel_residual`, served from here).
 
 Imported only by `detector._kernel` when numba is present (never import it directly).
 The arithmetic is the numpy path's, operation for operation (medians as `0.5·(a+b)` of the
@@ -44,59 +44,18 @@ collision, fault, joint ready (T, n) bool; outliers (T, n) int64 (`_kernel.FIELD
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any
-
 import numpy as np
-from numba import carray, types
-from numba import njit as _numba_njit
-from numba.extending import intrinsic
 
+from ._jit import _borrow, _opts, njit
 from ._kernel import NO_RUN
+
+# The residual's compiled functions, served from here (`_kernel.active()`).
+from ._kernel_residual import gate_run, limit_step, observer_run, observer_step
+
+__all__ = ["gate_run", "grace_any", "limit_step", "observer_run", "observer_step", "run"]
 
 MAD_SCALE = 1.4826022185056018
 MIN_FINITE = 3
-
-_opts: dict[str, Any] = {"nogil": True, "error_model": "numpy"}
-
-
-def njit(inline: str = "never", **opts: Any) -> Callable[[Callable], Any]:
-    """numba.njit with the compiled code cached on disk (beside this file, else in numba's
-    user-wide cache directory); where neither is writable numba refuses to cache, and the
-    kernel compiles once per process instead (silently: a read-only install is normal).
-
-    `inline="always"` on the per-window functions: a call of a compiled function that
-    takes a dozen arrays costs more than its work (their fields are passed one by one and
-    their reference counts touched): inlined, a sliding cycle takes 18 % less time, and
-    the kernel about twice as long to compile (about 20 s on a quiet machine)."""
-
-    def wrap(fn):
-        try:
-            return _numba_njit(cache=True, inline=inline, **opts)(fn)
-        except RuntimeError:  # "cannot cache function ...: no locator available"
-            return _numba_njit(cache=False, inline=inline, **opts)(fn)
-
-    return wrap
-
-
-@intrinsic
-def _data(typingctx, arr):
-    """The data pointer of the C-contiguous array `arr` (any other layout: a typing error,
-    as `_borrow`'s view would be wrong)."""
-    if not isinstance(arr, types.Array) or arr.layout != "C":
-        return None
-
-    def codegen(context, builder, signature, args):
-        return context.make_array(signature.args[0])(context, builder, args[0]).data
-
-    return types.CPointer(arr.dtype)(arr), codegen
-
-
-@njit(inline="always", **_opts)
-def _borrow(a):
-    """A view of the C-contiguous `a` without a reference count (NULL meminfo): valid while
-    `a` is alive."""
-    return carray(_data(a), a.shape)
 
 
 @njit(inline="always", **_opts)
@@ -481,6 +440,34 @@ def _fz(x):
     return x if x - x == 0.0 else 0.0
 
 
+@njit(inline="always", **_opts)
+def _own_grace(hist, j, base, p_now, g, dd, jerk_max, start):
+    """Joint `j` in its own grace (spec §9, `detector.command.grace_own`): a commanded
+    change on one of the last `g` cycles. `p_now` this cycle's Pd, not yet in the ring;
+    `base` the ring column it will take (the newest held sample's plus one); `dd` = dt²."""
+    for back in range(g):
+        col = base - back  # Pd[k-back] is at col (this cycle's when back == 0)
+        p0 = p_now if back == 0 else hist[3, j, col]
+        p1, p2, p3 = hist[3, j, col - 1], hist[3, j, col - 2], hist[3, j, col - 3]
+        jerk = abs((p0 - p3) - 3.0 * (p1 - p2)) / dd
+        if jerk > jerk_max or (start and p0 != p1 and p1 == p2 and p2 == p3 and p0 - p0 == 0.0):
+            return True
+    return False
+
+
+@njit(**_opts)
+def grace_any(hist, w, q_des, prm, iprm):
+    """Some joint in its own grace this cycle (`Detector._own_grace(...).any()`), from the
+    ring `hist` whose newest column is `w` and this cycle's commands `q_des` (n,), before
+    the cycle is pushed; `prm`, `iprm` as `run`'s."""
+    cap = hist.shape[2] // 2
+    g, start, dd = iprm[5], iprm[6] != 0, prm[0] * prm[0]
+    for j in range(q_des.shape[0]):
+        if _own_grace(hist, j, w + cap + 1, q_des[j], g, dd, prm[8], start):
+            return True
+    return False
+
+
 @njit(**_opts)
 def run(
     hist,
@@ -562,17 +549,7 @@ def run(
                 dd = dt * dt
                 base = w + cap + 1  # column after the newest held sample
                 for j in range(n):
-                    own[j] = False
-                    for back in range(g):
-                        col = base - back  # Pd[k-back] is at col (this cycle's when back == 0)
-                        p0 = x[3][r, j] if back == 0 else hist[3, j, col]
-                        p1, p2, p3 = hist[3, j, col - 1], hist[3, j, col - 2], hist[3, j, col - 3]
-                        jerk = abs((p0 - p3) - 3.0 * (p1 - p2)) / dd
-                        if jerk > prm[8] or (
-                            start and p0 != p1 and p1 == p2 and p2 == p3 and p0 - p0 == 0.0
-                        ):
-                            own[j] = True
-                            break
+                    own[j] = _own_grace(hist, j, base, x[3][r, j], g, dd, prm[8], start)
                     body = body or own[j]
             boost = prm[9] if (body and prm[9] != 1.0) else 1.0
             a = w + cap + 1 - offset - m  # first column of the window
@@ -681,35 +658,3 @@ def run(
         w = w_next
     work_own[0, 0] = comp_own[0, 0, 0] = 0.0  # alive until here
     return w
-
-
-@njit(**_opts)
-def gate_run(tau, pred, gate, max_gated, out):
-    """The servo gate over a run (`residual.gate_torque` row by row, from no reading kept
-    and no run): `tau`, `pred` (T, n), `gate` (n,); the gated torques into `out`."""
-    n_cycles, n = tau.shape
-    for j in range(n):
-        kept = np.nan
-        run = 0
-        g = gate[j]
-        for k in range(n_cycles):
-            t, p = tau[k, j], pred[k, j]
-            bad = abs(t - p) > g and abs(t - kept) > g and run < max_gated
-            out[k, j] = p if bad else t
-            if not bad and t - t == 0.0:
-                kept = t
-            run = run + 1 if bad else 0
-
-
-@njit(**_opts)
-def observer_run(upd, e, a, out):
-    """The observer's recursion `r = a·r + (1 − a)·e` where `upd`, else held, from r = 0:
-    `upd`, `e` (T, n); `r` of each row into `out` (T, n)."""
-    n_cycles, n = e.shape
-    b = 1.0 - a
-    for j in range(n):
-        r = 0.0
-        for k in range(n_cycles):
-            if upd[k, j]:
-                r = a * r + b * e[k, j]
-            out[k, j] = r

@@ -129,7 +129,10 @@ class Detector:
     def _setup_residual(self, cfg: DetectorConfig) -> None:
         """The momentum observer for a residual mode: kept across changes of gain, dt,
         margin or thresholds, new (re-anchored) when the median changes; none otherwise."""
-        self._thr = check_threshold(cfg.residual_threshold, self._n)
+        thr = check_threshold(cfg.residual_threshold, self._n)
+        self._static = None if thr is None else cfg.residual_margin * thr  # margin · threshold
+        if self._static is not None:
+            self._static.setflags(write=False)  # every cycle's `residual_limit` may be it
         servo = servo_settings(cfg, self._n)
         cycles = cfg.adaptive_cycles if cfg.uses_residual else 0
         guard = cfg.adaptive_guard_cycles
@@ -143,25 +146,35 @@ class Detector:
         elif self._obs is None or self._obs.median != cfg.residual_median:
             self._obs = ResidualObserver(
                 self._n, cfg.residual_gain, cfg.residual_median, cfg.dt, *servo,
-                torque=cfg.residual_torque,
+                torque=cfg.residual_torque, compiled=self._impl is not None,
             )  # fmt: skip
         else:
             self._obs.set_gain(cfg.residual_gain, cfg.dt)
             self._obs.set_servo(*servo, torque=cfg.residual_torque)
 
-    def _limit(self, r: np.ndarray, own: np.ndarray | None) -> np.ndarray:
-        """This cycle's limit on |r| (`residual_limit`, the same values), `own` the grace
-        mask of the cycle (None: no grace); pushes `r` into the recent peak."""
-        if self._thr is None:  # never: a residual mode's config requires the threshold
+    def _limit(
+        self, r: np.ndarray, valid: np.ndarray, own: np.ndarray | None, q_des: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """This cycle's limit on |r| (`residual_limit`, the same values) and the residual's
+        flag; pushes `r` into the recent peak. `own`: the numpy path's grace mask of the
+        cycle (None: no grace); the kernel reads the grace off the stored commands and
+        this cycle's `q_des`."""
+        static = self._static
+        if static is None:  # never: a residual mode's config requires the threshold
             raise RuntimeError("residual observer without a residual_threshold")
-        cfg, static = self._cfg, np.asarray(self._cfg.residual_margin * self._thr)
+        cfg = self._cfg
         if self._peak is None:
-            return static
+            return static, residual_flags(r, valid, static)
+        if self._impl is not None:
+            grace = cfg.grace > 0 and self._impl.grace_any(self._hist, self._w, q_des, *self._kprm)
+            c, floor = cfg.residual_adaptive, cfg.residual_adaptive_floor
+            return self._peak.limit_step(self._impl, r, valid, static, c, floor, not grace)
         peak = self._peak.peak()
         self._peak.push(r)
         if peak is None or (own is not None and own.any()):
-            return static
-        return adaptive_limit(static, peak, cfg.residual_adaptive, cfg.residual_adaptive_floor)
+            return static, residual_flags(r, valid, static)
+        limit = adaptive_limit(static, peak, cfg.residual_adaptive, cfg.residual_adaptive_floor)
+        return limit, residual_flags(r, valid, limit)
 
     def _own_grace(self, q_des: np.ndarray) -> np.ndarray:
         """`grace_own` of this cycle, from the stored commands (call before pushing it)."""
@@ -261,7 +274,7 @@ class Detector:
         # The grace mask, once a cycle, for whoever reads it: the adaptive limit, and the
         # numpy path's conditions after start-up (the kernel computes its own).
         own = None
-        if cfg.grace > 0 and (self._peak is not None or (self._impl is None and k >= m)):
+        if cfg.grace > 0 and self._impl is None and (self._peak is not None or k >= m):
             own = self._own_grace(sig[3])
         res = None
         if self._obs is not None:
@@ -269,8 +282,8 @@ class Detector:
             bet = check_terms("beta", beta, shape, cfg.mode)
             r, valid = self._obs.step(sig[2], mom, bet, sig[0], sig[1], sig[3])
             rfault = ~(np.isfinite(mom) & np.isfinite(bet))
-            limit = self._limit(r, own)
-            res = (r, residual_flags(r, valid, limit), rfault, limit)
+            limit, flag = self._limit(r, valid, own, sig[3])
+            res = (r, flag, rfault, limit)
         if self._impl is not None:
             out = _kernel.unpack(self._run_kernel([s[None] for s in sig]), 0)
             _with_residual(out, res, cfg.mode, k >= m)

@@ -118,6 +118,11 @@ class _Servo:
         self.kp = np.asarray(kp, dtype=float)
         self.kv = np.asarray(kv, dtype=float)
         self.limit = None if limit is None else np.asarray(limit, dtype=float)
+        # The compiled step's (4, n): gate, kp, kv, limit (inf: unlimited, the same law).
+        inf = np.full(self.gate.shape, np.inf)
+        self.packed = np.ascontiguousarray(
+            np.stack([self.gate, self.kp, self.kv, inf if self.limit is None else self.limit])
+        )
 
     def predict(self, q, qd, q_des) -> np.ndarray:
         with np.errstate(invalid="ignore"):
@@ -125,6 +130,9 @@ class _Servo:
             if self.limit is not None:
                 law = np.minimum(np.maximum(law, -self.limit), self.limit)
             return law
+
+
+_NO_SERVO = np.zeros((4, 1))  # the compiled step's servo terms when the gate is off
 
 
 def median_window(x: np.ndarray) -> np.ndarray:
@@ -155,6 +163,7 @@ class ResidualObserver:
         servo_limit: np.ndarray | None = None,
         *,
         torque: ResidualTorque = "reading",
+        compiled: bool = False,
     ) -> None:
         self.n = int(n)
         self.servo = None if gate is None else _Servo(gate, servo_kp, servo_kv, servo_limit, torque)
@@ -164,9 +173,14 @@ class ResidualObserver:
         self._buf = np.full((3, self.median, self.n), np.nan)  # τ, p, β; oldest first
         self._count = 0
         self.set_gain(gain, dt)
-        self.r = np.zeros(self.n)
-        self._p_prev = np.zeros(self.n)
-        self._has_prev = np.zeros(self.n, dtype=bool)
+        self._impl = _kernel.active() if compiled else None
+        # r, p_{k-1}, has_prev (1.0 / 0.0): one array, updated in place by the compiled step.
+        self._state = np.zeros((3, self.n))
+
+    @property
+    def r(self) -> np.ndarray:
+        """`(n,)` N·m: the observer's latest output (a view of its state)."""
+        return self._state[0]
 
     def set_gain(self, gain: float, dt: float) -> None:
         """Change K or dt from the next cycle on; the observer state is kept."""
@@ -198,6 +212,9 @@ class ResidualObserver:
         """Push one cycle; returns `(r, valid)`: `r` (n,) N·m for cycle `k − d` (a copy),
         `valid` (n,) bool, whether each joint's observer was updated this step. `q`, `qd`,
         `q_des` (n,) feed the servo gate (when it is on)."""
+        self._count += 1
+        if self._impl is not None:
+            return self._step_compiled(tau, p, beta, q, qd, q_des)
         if self.servo is not None:
             pred = self.servo.predict(q, qd, q_des)
             gated, self._kept, self._run = gate_torque(
@@ -207,20 +224,37 @@ class ResidualObserver:
         buf = self._buf
         buf[:, :-1] = buf[:, 1:]
         buf[0, -1], buf[1, -1], buf[2, -1] = tau, p, beta
-        self._count += 1
         d = (self.median - 1) // 2
+        r, p_prev, has_prev = self._state
         with np.errstate(invalid="ignore"):
             valid = np.isfinite(buf[0]).all(axis=0) & np.isfinite(buf[1:, -1 - d]).all(axis=0)
             if self._count < self.median:
                 valid = np.zeros(self.n, dtype=bool)
             tau_med = median_window(buf[0])
             pc, bc = buf[1, -1 - d], buf[2, -1 - d]
-            upd = valid & self._has_prev
-            e = (pc - self._p_prev) / self.dt - tau_med + bc
-            self.r = np.where(upd, self.a * self.r + (1.0 - self.a) * e, self.r)
-        self._p_prev = np.where(valid, pc, self._p_prev)
-        self._has_prev = valid
-        return self.r.copy(), valid
+            upd = valid & (has_prev != 0.0)
+            e = (pc - p_prev) / self.dt - tau_med + bc
+            r[:] = np.where(upd, self.a * r + (1.0 - self.a) * e, r)
+        p_prev[:] = np.where(valid, pc, p_prev)
+        has_prev[:] = valid
+        return r.copy(), valid
+
+    def _step_compiled(self, tau, p, beta, q, qd, q_des) -> tuple[np.ndarray, np.ndarray]:
+        """`step` in one call of the compiled `observer_step` (the same values)."""
+        servo = self.servo
+        if servo is None:
+            mode, packed = 0, _NO_SERVO
+            x = np.stack([tau, tau, tau, tau])  # only τ is read
+        else:
+            mode, packed = (2 if servo.use_law else 1), servo.packed
+            x = np.stack([q, qd, tau, q_des])
+        r, valid = np.empty(self.n), np.empty(self.n, dtype=bool)
+        assert self._impl is not None
+        self._impl.observer_step(
+            x, np.ascontiguousarray(p), np.ascontiguousarray(beta), packed, mode, MAX_GATED,
+            self._buf, self._kept, self._run, self._state, self._count, self.a, self.dt, r, valid,
+        )  # fmt: skip
+        return r, valid
 
 
 def residual_series(
@@ -323,8 +357,27 @@ class RecentPeak:
 
     def push(self, r: np.ndarray) -> None:
         self._buf[self._i] = np.abs(r)
+        self._advance()
+
+    def _advance(self) -> None:
         self._i = (self._i + 1) % len(self._buf)
         self._count += 1
+
+    def limit_step(
+        self, impl, r: np.ndarray, valid: np.ndarray, static: np.ndarray, c: float, floor: float,
+        adapt: bool,
+    ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """`(limit, flag)` of this cycle and `r` pushed, in one call of the compiled kernel
+        `impl` (`limit_step`): the adaptive limit from `peak()` where `adapt` (no grace),
+        else `static`; the same values as `peak`, `push`, `adaptive_limit`."""
+        limit, flag = np.empty(len(static)), np.empty(len(static), dtype=bool)
+        have = self._count >= len(self._buf)
+        impl.limit_step(
+            self._buf, self._i, have, self.cycles, np.ascontiguousarray(r), valid, static, c,
+            floor, adapt, limit, flag,
+        )  # fmt: skip
+        self._advance()
+        return limit, flag
 
 
 def recent_peak(r: np.ndarray, cycles: int, guard: int = 0) -> np.ndarray:

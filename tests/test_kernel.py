@@ -111,20 +111,38 @@ def test_kernel_equals_numpy_on_random_series(sig, cfg):
     adaptive=st.sampled_from([0.0, 1.0, 3.0]),
     history=st.integers(32, 40),
     guard=st.integers(0, 12),
+    median=st.sampled_from([1, 3, 5]),
+    servo=st.sampled_from([None, "reading", "servo", "servo-limited"]),
 )
-def test_kernel_equals_numpy_in_the_residual_modes(sig, cfg, mode, seed, adaptive, history, guard):
+def test_kernel_equals_numpy_in_the_residual_modes(
+    sig, cfg, mode, seed, adaptive, history, guard, median, servo
+):
+    """Streaming (`residual._kernel_residual` compiled step) and batch, every residual
+    option: the glitch median, the servo gate and its torque, the adaptive limit, grace."""
     t, n = sig[0].shape
     rng = np.random.default_rng(seed)
     momentum = rng.normal(0, 0.05, (t, n)).cumsum(axis=0)
     beta = rng.normal(0, 1.0, (t, n))
+    momentum[rng.random((t, n)) < 0.02] = np.nan
+    beta[rng.random((t, n)) < 0.02] = np.inf
+    gate = {}
+    if servo is not None:
+        gate = dict(
+            residual_gate=(0.5,) * n,
+            residual_servo_kp=(20.0,) * n,
+            residual_servo_kv=(0.3,) * n,
+            residual_servo_limit=(2.0,) * n if servo == "servo-limited" else None,
+            residual_torque="reading" if servo == "reading" else "servo",
+        )
     cfg = cfg.replace(
         mode=mode,
         residual_threshold=(0.5,) * n,
-        residual_median=3,
+        residual_median=median,
         residual_adaptive=adaptive,
         residual_adaptive_window=history * cfg.dt,
         residual_adaptive_floor=0.05,
         residual_adaptive_guard=guard * cfg.dt,
+        **gate,
     )
     with kernel("numpy"):
         ref = detect(*sig, cfg, momentum=momentum, beta=beta)
@@ -195,6 +213,66 @@ def test_kernel_equals_numpy_across_a_reconfigure(start, change):
             a = det.run(*(s[:70] for s in sig))
             det.reconfigure(cfg.replace(**change))
             runs.append((a, det.run(*(s[70:] for s in sig))))
+    for ref, got in zip(runs[0], runs[1]):
+        _same(got, ref)
+
+
+_RESIDUAL = dict(
+    mode="either",
+    residual_threshold=(0.4,) * 3,
+    residual_median=3,
+    residual_gate=(0.5,) * 3,
+    residual_servo_kp=(20.0,) * 3,
+    residual_servo_kv=(0.3,) * 3,
+    residual_torque="servo",
+    residual_adaptive=3.0,
+    residual_adaptive_window=40 * 0.008,
+    residual_adaptive_guard=4 * 0.008,
+    grace=0.04,
+    grace_jerk=50.0,
+)
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"residual_gain": 30.0, "residual_margin": 0.8},  # observer and peak kept
+        {"residual_median": 5},  # a new observer
+        {"residual_adaptive_window": 32 * 0.008},  # a new recent peak
+        {"residual_gate": None, "residual_torque": "reading"},  # the gate off
+        {"residual_torque": "reading", "residual_adaptive": 0.0},
+        {"grace": 0.0},
+    ],
+    ids=lambda c: ",".join(c),
+)
+def test_the_compiled_residual_step_equals_numpy_across_a_reconfigure(change):
+    """The streaming residual's state (observer, gate, recent peak) kept or renewed by a
+    live reconfigure exactly as on the numpy path."""
+    rng = np.random.default_rng(8)
+    t = np.arange(200) * 0.008
+    sig = np.empty((4, 200, 3))
+    sig[3] = 0.1 * np.sin(np.pi * t)[:, None] * np.array([1.0, -0.5, 0.3])
+    sig[3][100:, 1] += 0.05  # a commanded step: a grace
+    sig[0] = sig[3] + rng.normal(0, 1e-3, (200, 3))
+    sig[1] = np.gradient(sig[0], 0.008, axis=0)
+    law = 20.0 * (sig[3] - sig[0]) - 0.3 * sig[1]
+    sig[2] = law + rng.normal(0, 0.02, (200, 3))
+    sig[2][rng.random((200, 3)) < 0.03] += 5.0  # glitches for the gate
+    mom = np.cumsum(law * 0.008, axis=0)  # a model that agrees with the law: r small
+    beta = rng.normal(0, 0.02, (200, 3))
+    beta[60:64, 0] += 3.0  # a bump: flags where the limit is lowered
+    beta[140:144, 2] += 3.0
+    mom[150, 2] = np.nan
+    cfg = DetectorConfig(update="sliding", **_RESIDUAL)
+    runs = []
+    for impl in ("numpy", "numba"):
+        with kernel(impl):
+            det = Detector(cfg, n_joints=3)
+            a = det.run(*(s[:90] for s in sig), momentum=mom[:90], beta=beta[:90])
+            det.reconfigure(cfg.replace(**change))
+            b = det.run(*(s[90:] for s in sig), momentum=mom[90:], beta=beta[90:])
+            runs.append((a, b))
+    assert runs[0][0].residual_flag.any() and (runs[0][0].residual_limit < 0.4).any()
     for ref, got in zip(runs[0], runs[1]):
         _same(got, ref)
 
