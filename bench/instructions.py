@@ -1,13 +1,17 @@
 """Instructions per joint-sample of a batch `detect`, counted with valgrind.
 
     python -m bench.instructions [--update sliding block] [--joints 29] [--cycles 30000]
+                                 [--config sim/data/detector-mounted.toml]
 
 Time on a shared machine varies by 2× from one minute to the next; an instruction
 count hardly does. For each update mode this runs `detect` (one thread, window 20,
 Hampel 9, the benchmark's synthetic signals) under `valgrind --tool=cachegrind` twice,
 over 100 and over 100 + `--cycles` cycles of the same data, and prints the difference
 per joint-sample: the kernel's instructions and whatever else grows with the data,
-not the start-up (the same within about 0.5 % from run to run). On this machine the
+not the start-up (the same within about 0.5 % from run to run). `--config`: the
+`[detector]` table of a settings file instead of the paper's preset (in mode
+"conditions": the synthetic signals have no model terms for the residual), e.g. the
+simulator's shipped settings with their grace. On this machine the
 kernel runs near the core's instruction throughput (docs/detector.md, "Where the time
 goes"), so fewer instructions is less time, give or take mispredicted branches.
 
@@ -35,13 +39,18 @@ _CPU = "import llvmlite.binding as b; print(b.get_host_cpu_name()); " + (
 )
 
 _CHILD = """
-import sys
+import sys, tomllib
 from bench.detector import synthetic
 from detector import DetectorConfig, _kernel, detect
 _kernel.warm()
 update, joints, cycles = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 sig = synthetic({base} + int(sys.argv[4]), joints, seed=1)
-cfg = DetectorConfig(update=update)
+table = {{}}
+if sys.argv[5]:
+    with open(sys.argv[5], "rb") as f:
+        table = tomllib.load(f)["detector"]
+    table = {{k: v for k, v in table.items() if not k.startswith("residual")}}
+cfg = DetectorConfig(**{{**table, "mode": "conditions", "update": update}})
 detect(*(s[:{base}] for s in sig), cfg, workers=1)  # compiled, loaded, warmed
 if cycles > {base}:
     detect(*(s[:cycles] for s in sig), cfg, workers=1)
@@ -59,7 +68,9 @@ def valgrind_cpu() -> dict[str, str]:
     return {"NUMBA_CPU_NAME": out[0], "NUMBA_CPU_FEATURES": out[1]}
 
 
-def refs(env: dict[str, str], update: str, joints: int, cycles: int, extra: int) -> int:
+def refs(
+    env: dict[str, str], update: str, joints: int, cycles: int, extra: int, config: str = ""
+) -> int:
     """Instructions of the whole child process (cachegrind's `I refs`)."""
     with tempfile.TemporaryDirectory() as tmp:
         proc = subprocess.run(
@@ -75,6 +86,7 @@ def refs(env: dict[str, str], update: str, joints: int, cycles: int, extra: int)
                 str(joints),
                 str(cycles),
                 str(extra),
+                config,
             ],
             capture_output=True,
             text=True,
@@ -93,6 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--update", nargs="+", default=["sliding", "block"])
     ap.add_argument("--joints", type=int, default=29)
     ap.add_argument("--cycles", type=int, default=30000, help="cycles counted beyond the first 100")
+    ap.add_argument("--config", type=Path, default=None, help="a settings file's [detector]")
     args = ap.parse_args(argv)
     if shutil.which("valgrind") is None:
         print("bench.instructions needs valgrind (apt install valgrind)", file=sys.stderr)
@@ -107,10 +120,12 @@ def main(argv: list[str] | None = None) -> int:
     subprocess.run(
         [sys.executable, "-c", "from detector import _kernel; _kernel.warm()"], env=env, check=True
     )
-    print(f"{args.joints} joints, window 20, Hampel 9, one thread, {env['NUMBA_CPU_NAME']} code")
+    config = "" if args.config is None else str(args.config.resolve())
+    which = "the paper's preset" if args.config is None else f"{args.config} (conditions)"
+    print(f"{args.joints} joints, {which}, one thread, {env['NUMBA_CPU_NAME']} code")
     for update in args.update:
-        short = refs(env, update, args.joints, BASE, args.cycles)
-        full = refs(env, update, args.joints, BASE + args.cycles, args.cycles)
+        short = refs(env, update, args.joints, BASE, args.cycles, config)
+        full = refs(env, update, args.joints, BASE + args.cycles, args.cycles, config)
         per = (full - short) / (args.cycles * args.joints)
         print(f"  {update:8} {per:8.0f} instructions per joint-sample")
     return 0

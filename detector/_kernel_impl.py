@@ -441,18 +441,25 @@ def _fz(x):
 
 
 @njit(inline="always", **_opts)
-def _own_grace(hist, j, base, p_now, g, dd, jerk_max, start):
-    """Joint `j` in its own grace (spec §9, `detector.command.grace_own`): a commanded
-    change on one of the last `g` cycles. `p_now` this cycle's Pd, not yet in the ring;
-    `base` the ring column it will take (the newest held sample's plus one); `dd` = dt²."""
-    for back in range(g):
+def _trigger(p0, p1, p2, p3, dd, jerk_max, start):
+    """A commanded change at the cycle of `p0` from Pd[k] .. Pd[k−3] (spec §9,
+    `detector.command.trigger`); `dd` = dt²."""
+    jerk = abs((p0 - p3) - 3.0 * (p1 - p2)) / dd
+    return jerk > jerk_max or (start and p0 != p1 and p1 == p2 and p2 == p3 and p0 - p0 == 0.0)
+
+
+@njit(inline="always", **_opts)
+def _last_trigger(hist, j, base, p_now, first, g, dd, jerk_max, start):
+    """How many cycles back (`first` .. g−1) joint `j`'s newest commanded change is, or −1.
+    `p_now` this cycle's Pd, not yet in the ring (read when `first` is 0); `base` the ring
+    column it will take (the newest held sample's plus one)."""
+    for back in range(first, g):
         col = base - back  # Pd[k-back] is at col (this cycle's when back == 0)
         p0 = p_now if back == 0 else hist[3, j, col]
         p1, p2, p3 = hist[3, j, col - 1], hist[3, j, col - 2], hist[3, j, col - 3]
-        jerk = abs((p0 - p3) - 3.0 * (p1 - p2)) / dd
-        if jerk > jerk_max or (start and p0 != p1 and p1 == p2 and p2 == p3 and p0 - p0 == 0.0):
-            return True
-    return False
+        if _trigger(p0, p1, p2, p3, dd, jerk_max, start):
+            return back
+    return -1
 
 
 @njit(**_opts)
@@ -463,7 +470,7 @@ def grace_any(hist, w, q_des, prm, iprm):
     cap = hist.shape[2] // 2
     g, start, dd = iprm[5], iprm[6] != 0, prm[0] * prm[0]
     for j in range(q_des.shape[0]):
-        if _own_grace(hist, j, w + cap + 1, q_des[j], g, dd, prm[8], start):
+        if _last_trigger(hist, j, w + cap + 1, q_des[j], 0, g, dd, prm[8], start) >= 0:
             return True
     return False
 
@@ -533,8 +540,24 @@ def run(
     filt, conditions, collision = _borrow(filt), _borrow(conditions), _borrow(collision)
     fault, jready, outliers = _borrow(fault), _borrow(jready), _borrow(outliers)
     own = np.zeros(n, dtype=np.bool_)  # the joints in their own grace
+    # Each joint's newest commanded change (a cycle): the changes of the G − 1 cycles
+    # before this call read off the ring once, then each cycle's own as it comes, so a
+    # cycle tests one change per joint rather than G (the same grace: a change depends on
+    # Pd[k−3 .. k] alone, which the ring still holds G cycles later).
+    dd = dt * dt
+    newest = np.full(n, -(1 << 62), dtype=np.int64)
+    for j in range(n):
+        back = _last_trigger(hist, j, w + cap + 1, 0.0, 1, g, dd, prm[8], start)
+        if back > 0:
+            newest[j] = k0 - back
     for r in range(x[0].shape[0]):
         k = k0 + r
+        if g > 0:
+            base = w + cap + 1  # column after the newest held sample
+            for j in range(n):
+                p1, p2, p3 = hist[3, j, base - 1], hist[3, j, base - 2], hist[3, j, base - 3]
+                if _trigger(x[3][r, j], p1, p2, p3, dd, prm[8], start):
+                    newest[j] = k
         if sliding:
             recompute, offset = True, 0
         else:
@@ -546,10 +569,8 @@ def run(
         if k >= m:
             body = False
             if g > 0:  # a commanded change on cycles k-G+1 .. k (spec §9)
-                dd = dt * dt
-                base = w + cap + 1  # column after the newest held sample
                 for j in range(n):
-                    own[j] = _own_grace(hist, j, base, x[3][r, j], g, dd, prm[8], start)
+                    own[j] = newest[j] > k - g
                     body = body or own[j]
             boost = prm[9] if (body and prm[9] != 1.0) else 1.0
             a = w + cap + 1 - offset - m  # first column of the window
