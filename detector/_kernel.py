@@ -209,9 +209,12 @@ def warm() -> float | None:
                 np.full(n, NO_RUN), np.zeros((2 * n, 2 * cfg.window)),
                 *outputs((t_len, n)),
             )  # fmt: skip
-        z = np.zeros((5, 1))
-        impl.gate_run(z, z, np.ones(1), 2, np.empty_like(z))
-        impl.observer_run(np.zeros((5, 1), dtype=bool), z, 0.5, np.empty_like(z))
+        # The residual in batch (`residual.residual_series`, `batch._residual`).
+        z, zb = np.zeros((5, 1)), np.zeros((5, 1), dtype=bool)
+        impl.residual_run(z, z, z, z, z, z, np.zeros((4, 1)), 0, 2, 3, 0.5, 0.008, z.copy(), zb)
+        rows = np.zeros(5, dtype=bool)
+        impl.grace_rows(z, 0.008, 1.0, 2, True, rows)
+        impl.limit_run(z, zb, np.ones(1), 2, 1, 3.0, 0.1, rows, z.copy(), zb.copy())
         # The streaming residual's step (`residual.ResidualObserver`, `RecentPeak`).
         v, b = np.zeros(1), np.zeros(1, dtype=bool)
         impl.observer_step(

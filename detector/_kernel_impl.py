@@ -50,9 +50,23 @@ from ._jit import _borrow, _opts, njit
 from ._kernel import NO_RUN
 
 # The residual's compiled functions, served from here (`_kernel.active()`).
-from ._kernel_residual import gate_run, limit_step, observer_run, observer_step
+from ._kernel_residual import (
+    grace_rows,
+    limit_run,
+    limit_step,
+    observer_step,
+    residual_run,
+)
 
-__all__ = ["gate_run", "grace_any", "limit_step", "observer_run", "observer_step", "run"]
+__all__ = [
+    "grace_any",
+    "grace_rows",
+    "limit_run",
+    "limit_step",
+    "observer_step",
+    "residual_run",
+    "run",
+]
 
 MAD_SCALE = 1.4826022185056018
 MIN_FINITE = 3

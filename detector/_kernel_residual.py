@@ -1,12 +1,15 @@
-"""The momentum residual compiled (spec §8): in batch its two recursions over cycles
-(`gate_run`, `observer_run`: `detector.residual.residual_series`); streaming, one cycle of
-the observer (`observer_step`: `ResidualObserver.step`) and of its limit and flag
-(`limit_step`: the recent peak, `adaptive_limit`, `residual_flags`).
+"""The momentum residual compiled (spec §8), the numpy path's arithmetic operation for
+operation, so both give the same values (`tests/test_kernel.py`). Imported by
+`detector._kernel_impl` (numba present).
 
-Imported by `detector._kernel_impl` (numba present). The arithmetic is the numpy path's,
-operation for operation, so both give the same values (`tests/test_kernel.py`). What it
-saves is the streaming step's two dozen small numpy calls a cycle: at 1 kHz with the
-simulator's settings they took about 100 µs of a 140 µs `Detector.step`.
+- Streaming, one cycle of the observer (`observer_step`: `ResidualObserver.step`) and of
+  its limit and flag (`limit_step`): on the numpy path these were two dozen small numpy
+  calls a cycle, about 100 µs of a 150 µs `Detector.step` at 1 kHz with the simulator's
+  settings.
+- In batch, a whole run in one pass cycle after cycle (`residual_run`:
+  `residual.residual_series`) and its limit and flag (`limit_run`, with `grace_rows`:
+  what `detector.batch` computes with `recent_peak`, `residual_limit`, `residual_flags`),
+  every `(T, n)` array read in memory order.
 """
 
 from __future__ import annotations
@@ -14,38 +17,6 @@ from __future__ import annotations
 import numpy as np
 
 from ._jit import _opts, njit
-
-
-@njit(**_opts)
-def gate_run(tau, pred, gate, max_gated, out):
-    """The servo gate over a run (`residual.gate_torque` row by row, from no reading kept
-    and no run): `tau`, `pred` (T, n), `gate` (n,); the gated torques into `out`."""
-    n_cycles, n = tau.shape
-    for j in range(n):
-        kept = np.nan
-        run = 0
-        g = gate[j]
-        for k in range(n_cycles):
-            t, p = tau[k, j], pred[k, j]
-            bad = abs(t - p) > g and abs(t - kept) > g and run < max_gated
-            out[k, j] = p if bad else t
-            if not bad and t - t == 0.0:
-                kept = t
-            run = run + 1 if bad else 0
-
-
-@njit(**_opts)
-def observer_run(upd, e, a, out):
-    """The observer's recursion `r = a·r + (1 − a)·e` where `upd`, else held, from r = 0:
-    `upd`, `e` (T, n); `r` of each row into `out` (T, n)."""
-    n_cycles, n = e.shape
-    b = 1.0 - a
-    for j in range(n):
-        r = 0.0
-        for k in range(n_cycles):
-            if upd[k, j]:
-                r = a * r + b * e[k, j]
-            out[k, j] = r
 
 
 @njit(inline="always", **_opts)
@@ -161,3 +132,116 @@ def limit_step(ring, i, have, cycles, r, valid, static, c, floor, adapt, limit, 
         m = abs(r[j])
         ring[i, j] = m
         flag[j] = valid[j] and m > limit[j]
+
+
+@njit(**_opts)
+def residual_run(q, qd, tau, q_des, p, beta, servo, gate_mode, max_gated, w, a, dt, r_out, valid):
+    """`residual.residual_series` over a whole run in one pass, cycle after cycle (every
+    `(T, n)` array read row by row, in memory order): the servo gate and the observer's
+    torque as `observer_step`, the glitch median of the `w` newest torques, the observer.
+    Arguments as `observer_step`'s, each signal `(T, n)`; `r_out`, `valid` `(T, n)`, the
+    output at cycle k the observer's value for cycle k − (w − 1) / 2."""
+    n_cycles, n = tau.shape
+    d = (w - 1) // 2
+    b = 1.0 - a
+    kept = np.full(n, np.nan)
+    run = np.zeros(n, dtype=np.int64)
+    state = np.zeros((3, n))  # r, p_prev, has_prev
+    buf = np.full((1, w, n), np.nan)  # the newest w torques, by cycle modulo w
+    scratch = np.empty(w)
+    for k in range(n_cycles):
+        row = k % w
+        for j in range(n):
+            t = tau[k, j]
+            if gate_mode > 0:
+                g = servo[0, j]
+                law = _law(servo, j, q[k, j], qd[k, j], q_des[k, j])
+                bad = abs(t - law) > g and abs(t - kept[j]) > g and run[j] < max_gated
+                if not bad and t - t == 0.0:
+                    kept[j] = t
+                run[j] = run[j] + 1 if bad else 0
+                gated = law if bad else t
+                t = law if (gate_mode == 2 and abs(t - law) <= g) else gated
+            buf[0, row, j] = t
+        c = k - d
+        for j in range(n):
+            ok = k >= w - 1
+            if ok:
+                pc, bc = p[c, j], beta[c, j]
+                ok = (pc - pc) + (bc - bc) == 0.0
+                for i in range(w):
+                    ok = ok and buf[0, i, j] - buf[0, i, j] == 0.0
+                if ok and state[2, j] != 0.0:
+                    e = (pc - state[1, j]) / dt - _median_of(buf, j, w, scratch) + bc
+                    state[0, j] = a * state[0, j] + b * e
+                if ok:
+                    state[1, j] = pc
+            state[2, j] = 1.0 if ok else 0.0
+            valid[k, j] = ok
+            r_out[k, j] = state[0, j]
+
+
+@njit(**_opts)
+def grace_rows(q_des, dt, jerk_max, g, start, out):
+    """`out` (T,) bool: some joint in its own grace at each cycle of a run (spec §9;
+    `command.grace_series(...)[0].any(axis=1)`), from `q_des` (T, n)."""
+    n_cycles, n = q_des.shape
+    dd = dt * dt
+    newest = np.full(n, -(1 << 62), dtype=np.int64)
+    for k in range(n_cycles):
+        body = False
+        for j in range(n):
+            if k >= 3:
+                p0, p1, p2, p3 = q_des[k, j], q_des[k - 1, j], q_des[k - 2, j], q_des[k - 3, j]
+                jerk = abs((p0 - p3) - 3.0 * (p1 - p2)) / dd
+                if jerk > jerk_max or (
+                    start and p0 != p1 and p1 == p2 and p2 == p3 and p0 - p0 == 0.0
+                ):
+                    newest[j] = k
+            body = body or newest[j] > k - g
+        out[k] = body
+
+
+@njit(**_opts)
+def limit_run(r, valid, static, cycles, guard, c, floor, grace, limit, flag):
+    """The residual's limit and flag over a whole run (`residual.recent_peak`,
+    `residual_limit`, `residual_flags`): `r`, `valid` (T, n), `static` (n,), `grace` (T,)
+    bool (some joint in grace); `cycles` 0: the static limit throughout.
+
+    P at cycle k, the largest |r| of the W = `cycles` outputs from s = k − guard − W on, is
+    max(suffix[s], prefix[s + W − 1]) over blocks of W outputs (van Herk / Gil-Werman: the
+    window spans at most two blocks; suffix the largest from an output to its block's end,
+    prefix from its block's start): three maxima per output and no branch on the data.
+    The suffixes of one block at a time, (W, n) of scratch."""
+    n_cycles, n = r.shape
+    lag = cycles + guard
+    suffix = np.zeros((max(cycles, 1), n))
+    prefix = np.zeros(n)
+    for k in range(n_cycles):
+        adapt = cycles > 0 and k >= lag and not grace[k]
+        e = k - guard - 1  # the newest output of the window, s + W − 1
+        if cycles > 0 and e >= 0:
+            start = e % cycles == 0
+            for j in range(n):
+                v = abs(r[e, j])
+                prefix[j] = v if (start or v > prefix[j]) else prefix[j]
+        s = k - lag
+        if cycles > 0 and s >= 0 and s % cycles == 0:  # the block of outputs s .. s + W − 1
+            top = min(cycles, n_cycles - s)
+            for i in range(top - 1, -1, -1):
+                for j in range(n):
+                    v = abs(r[s + i, j])
+                    if i < top - 1:
+                        nxt = suffix[i + 1, j]
+                        v = nxt if nxt > v else v
+                    suffix[i, j] = v
+        for j in range(n):
+            lim = static[j]
+            if adapt:
+                suf = suffix[s % cycles, j]
+                peak = suf if suf > prefix[j] else prefix[j]
+                cp = c * peak
+                low = cp if cp > floor else floor
+                lim = low if low < lim else lim
+            limit[k, j] = lim
+            flag[k, j] = valid[k, j] and abs(r[k, j]) > lim

@@ -8,7 +8,7 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
 from . import _kernel
-from .command import grace_series
+from .command import grace_cycles, grace_series
 from .config import DetectorConfig
 from .core import as_joint_ids, check_sample
 from .identify import identify
@@ -160,6 +160,20 @@ def _residual(
     )  # fmt: skip
     static = cfg.residual_margin * thr
     cycles = cfg.adaptive_cycles
+    impl = _kernel.active()
+    if impl is not None:  # one compiled pass: the same values as below
+        rows = np.zeros(shape[0], dtype=bool)
+        if cycles and cfg.grace > 0:
+            impl.grace_rows(
+                np.ascontiguousarray(q_des), cfg.dt, cfg.grace_jerk, grace_cycles(cfg),
+                cfg.grace_trigger == "jerk+start", rows,
+            )  # fmt: skip
+        limit, flag = np.empty(shape), np.empty(shape, dtype=bool)
+        impl.limit_run(
+            r, valid, static, cycles, cfg.adaptive_guard_cycles, cfg.residual_adaptive,
+            cfg.residual_adaptive_floor, rows, limit, flag,
+        )  # fmt: skip
+        return r, flag, ~(np.isfinite(mom) & np.isfinite(bet)), limit
     if cycles:
         if own is None and cfg.grace > 0:
             own = grace_series(q_des, cfg)[0]

@@ -277,23 +277,38 @@ def residual_series(
     """`(r, valid)`, each `(T, n)`, over a whole run: `ResidualObserver.step` row by row,
     with the element-wise work done on whole arrays (the recursions are loops of `(n,)`
     vector operations). The gate's arguments as in `ResidualObserver`; `q, qd, q_des`
-    `(T, n)` when it is on. With the compiled kernel (`detector._kernel`) the two
-    recursions over cycles run compiled, giving the same bits."""
+    `(T, n)` when it is on. With the compiled kernel (`detector._kernel`) the whole run is
+    one compiled pass (`residual_run`), giving the same values."""
     n_cycles, n = tau.shape
+    w = int(median)
+    a = math.exp(-float(gain) * float(dt))
     impl = _kernel.active()
+    if impl is not None:
+        r_out, valid = np.empty((n_cycles, n)), np.empty((n_cycles, n), dtype=bool)
+        if gate is None:
+            mode, packed = 0, _NO_SERVO
+            q = qd = q_des = tau  # only τ is read
+        else:
+            servo = _Servo(gate, servo_kp, servo_kv, servo_limit, torque)
+            mode, packed = (2 if servo.use_law else 1), servo.packed
+
+        def c(x):  # what numpy broadcasts, as the kernel's (T, n) arrays
+            return np.ascontiguousarray(np.broadcast_to(x, (n_cycles, n)), dtype=float)
+
+        impl.residual_run(
+            c(q), c(qd), c(tau), c(q_des), c(p), c(beta), packed, mode, MAX_GATED, w, a,
+            float(dt), r_out, valid,
+        )  # fmt: skip
+        return r_out, valid
     if gate is not None:
         servo = _Servo(gate, servo_kp, servo_kv, servo_limit)
         pred = servo.predict(q, qd, q_des)
         gated = np.empty_like(tau)
-        if impl is not None:
-            impl.gate_run(*map(np.ascontiguousarray, (tau, pred, servo.gate)), MAX_GATED, gated)
-        else:
-            run = np.zeros(n, dtype=np.int64)
-            kept = np.full(n, np.nan)
-            for k in range(n_cycles):
-                gated[k], kept, run = gate_torque(tau[k], pred[k], kept, servo.gate, run)
+        run = np.zeros(n, dtype=np.int64)
+        kept = np.full(n, np.nan)
+        for k in range(n_cycles):
+            gated[k], kept, run = gate_torque(tau[k], pred[k], kept, servo.gate, run)
         tau = servo_torque(tau, pred, gated, servo.gate) if torque == "servo" else gated
-    w = int(median)
     d = (w - 1) // 2
     r_out = np.zeros((n_cycles, n))
     valid = np.zeros((n_cycles, n), dtype=bool)
@@ -315,10 +330,6 @@ def residual_series(
         has_prev[1:] = v[:-1]
         upd = v & has_prev
         e = (pc - p_prev) / dt - tau_med + bc
-    a = math.exp(-float(gain) * float(dt))
-    if impl is not None:
-        impl.observer_run(upd, np.ascontiguousarray(e), a, r_out[w - 1 :])
-        return r_out, valid
     r = np.zeros(n)
     for i in range(len(e)):
         r = np.where(upd[i], a * r + (1.0 - a) * e[i], r)

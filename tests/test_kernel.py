@@ -248,21 +248,7 @@ _RESIDUAL = dict(
 def test_the_compiled_residual_step_equals_numpy_across_a_reconfigure(change):
     """The streaming residual's state (observer, gate, recent peak) kept or renewed by a
     live reconfigure exactly as on the numpy path."""
-    rng = np.random.default_rng(8)
-    t = np.arange(200) * 0.008
-    sig = np.empty((4, 200, 3))
-    sig[3] = 0.1 * np.sin(np.pi * t)[:, None] * np.array([1.0, -0.5, 0.3])
-    sig[3][100:, 1] += 0.05  # a commanded step: a grace
-    sig[0] = sig[3] + rng.normal(0, 1e-3, (200, 3))
-    sig[1] = np.gradient(sig[0], 0.008, axis=0)
-    law = 20.0 * (sig[3] - sig[0]) - 0.3 * sig[1]
-    sig[2] = law + rng.normal(0, 0.02, (200, 3))
-    sig[2][rng.random((200, 3)) < 0.03] += 5.0  # glitches for the gate
-    mom = np.cumsum(law * 0.008, axis=0)  # a model that agrees with the law: r small
-    beta = rng.normal(0, 0.02, (200, 3))
-    beta[60:64, 0] += 3.0  # a bump: flags where the limit is lowered
-    beta[140:144, 2] += 3.0
-    mom[150, 2] = np.nan
+    sig, mom, beta = _quiet_residual(np.random.default_rng(8), 200, 3)
     cfg = DetectorConfig(update="sliding", **_RESIDUAL)
     runs = []
     for impl in ("numpy", "numba"):
@@ -275,6 +261,76 @@ def test_the_compiled_residual_step_equals_numpy_across_a_reconfigure(change):
     assert runs[0][0].residual_flag.any() and (runs[0][0].residual_limit < 0.4).any()
     for ref, got in zip(runs[0], runs[1]):
         _same(got, ref)
+
+
+def _quiet_residual(rng, t_len: int, n: int, glitches: bool = True):
+    """`(sig, momentum, beta)` whose residual stays small (a model that agrees with a servo
+    law `20 (q_des − q) − 0.3 q̇`), so that the adaptive limit comes down: sines, a
+    commanded step (a grace), torque glitches (for the gate), bumps of β (flags), a NaN."""
+    t = np.arange(t_len) * 0.008
+    sig = np.empty((4, t_len, n))
+    sig[3] = 0.1 * np.sin(np.pi * t)[:, None] * np.linspace(1.0, -0.5, n)
+    sig[3][t_len // 2 :, n // 2] += 0.05
+    sig[0] = sig[3] + rng.normal(0, 1e-3, (t_len, n))
+    sig[1] = np.gradient(sig[0], 0.008, axis=0)
+    law = 20.0 * (sig[3] - sig[0]) - 0.3 * sig[1]
+    sig[2] = law + rng.normal(0, 0.02, (t_len, n))
+    if glitches:
+        sig[2][rng.random((t_len, n)) < 0.03] += 5.0
+    mom = np.cumsum(law * 0.008, axis=0)
+    beta = rng.normal(0, 0.02, (t_len, n))
+    for k in rng.integers(50, t_len - 5, 3):
+        beta[k : k + 4, rng.integers(n)] += 3.0
+    mom[rng.integers(t_len), rng.integers(n)] = np.nan
+    return sig, mom, beta
+
+
+@SETTINGS
+@given(
+    seed=st.integers(0, 2**16),
+    t_len=st.integers(60, 300),
+    n=st.integers(1, 4),
+    median=st.sampled_from([1, 3, 5]),
+    servo=st.sampled_from([None, "reading", "servo"]),
+    history=st.integers(32, 60),
+    guard=st.integers(0, 12),
+    grace=st.integers(0, 5),
+    jerk=st.sampled_from([50.0, 1e6]),
+)
+def test_the_compiled_batch_residual_equals_numpy_where_its_limit_comes_down(
+    seed, t_len, n, median, servo, history, guard, grace, jerk
+):
+    """`detect`'s compiled residual (`residual_run`, `grace_rows`, `limit_run`) against the
+    numpy path and the stream, on runs whose adaptive limit is lowered and raised again
+    (most of them: `_quiet_residual`; the reconfigure test above checks that it does)."""
+    sig, mom, beta = _quiet_residual(np.random.default_rng(seed), t_len, n, servo is not None)
+    gate = {}
+    if servo is not None:
+        gate = dict(
+            residual_gate=(0.5,) * n,
+            residual_servo_kp=(20.0,) * n,
+            residual_servo_kv=(0.3,) * n,
+            residual_torque=servo,
+        )
+    cfg = DetectorConfig(
+        update="sliding",
+        mode="residual",
+        residual_threshold=(0.4,) * n,
+        residual_median=median,
+        residual_adaptive=3.0,
+        residual_adaptive_window=history * 0.008,
+        residual_adaptive_guard=guard * 0.008,
+        grace=grace * 0.008,
+        grace_jerk=jerk,
+        **gate,
+    )
+    with kernel("numpy"):
+        ref = detect(*sig, cfg, momentum=mom, beta=beta)
+    with kernel("numba"):
+        got = detect(*sig, cfg, momentum=mom, beta=beta)
+        _same(got, ref)
+        if t_len <= 120:
+            _same(_stream(sig, cfg, mom, beta), ref)
 
 
 def test_run_refuses_bad_shapes():
