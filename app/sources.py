@@ -142,8 +142,8 @@ class SimSource:
         from sim.robot import detector_calibration
 
         #: Detector settings under the operator's: the preset calibrated to these sensors.
-        self.detector_defaults: Mapping[str, Any] = _at_rate(
-            detector_calibration(self._sim.cfg.mounted, residual=True), self._dt
+        self.detector_defaults: Mapping[str, Any] = detector_calibration(
+            self._sim.cfg.mounted, residual=True
         )
         self._terms: Any = None  # sim.dynamics.MomentumTerms while the detector wants them
 
@@ -321,15 +321,3 @@ def _jsonable(value: Any) -> Any:
     if isinstance(value, float) and not np.isfinite(value):
         return None
     return value
-
-
-def _at_rate(defaults: Mapping[str, Any], dt: float) -> dict[str, Any]:
-    """The simulator's detector defaults (calibrated at 8 ms) for a control cycle of `dt` s
-    (`serve --rate`): the window stays `window` samples, so the grace is cut to the
-    `(2·window − 2)·dt` the detector can hold (0.038 s at 1 kHz with window 20)."""
-    from detector import DetectorConfig
-
-    out = dict(defaults)
-    window = int(out.get("window", DetectorConfig().window))
-    out["grace"] = min(float(out.get("grace", 0.0)), (2 * window - 2) * dt)
-    return out

@@ -8,8 +8,8 @@ Prints median and p99 times (µs) of: the perturbed model's terms for one cycle
 "either" (the residual fused with the paper's conditions), the step with the simulator's
 shipped settings (servo-law torque, adaptive limit, grace) on the compiled kernel and on
 the numpy path (with their ratio), and `SimSource.next_cycle` without and with the terms
-(what the monitor's loop pays). `--rate HZ`: the control rate (the shipped grace cut to
-what the window holds, as `serve --rate` does). Interleaved per cycle so that
+(what the monitor's loop pays). `--rate HZ`: the control rate (the shipped settings as
+`serve --rate` uses them). Interleaved per cycle so that
 load from other processes hits all alike; reported with the machine's load average.
 """
 

@@ -206,7 +206,7 @@ def warm() -> float | None:
                 hist, -1, 0, True, x, prm, iprm, sliding, stf, sti, cmed, cmad, 0, np.full(n, -1),
                 np.zeros((n, cfg.hampel_window)), np.full(n, -1),
                 np.zeros((n, 2 * cfg.window, 1)), np.zeros((n, 2 * cfg.window, 1)),
-                np.full(n, NO_RUN), np.zeros((2 * n, 2 * cfg.window)),
+                np.full(n, NO_RUN), np.zeros((2 * n, 2 * cfg.window)), np.zeros(n, np.int64),
                 *outputs((t_len, n)),
             )  # fmt: skip
         # The residual in batch (`residual.residual_series`, `batch._residual`).
@@ -224,6 +224,6 @@ def warm() -> float | None:
         static = np.ones(1)
         static.setflags(write=False)
         impl.limit_step(np.zeros((2, 1)), 0, True, 1, v, b, static, 3.0, 0.1, True, v.copy(), b)
-        impl.grace_any(np.zeros((4, 1, 4)), 0, v, prm, iprm)
+        impl.grace_any(np.zeros((4, 1, 4)), 0, v, np.zeros(1, dtype=np.int64), 0, prm, iprm)
         _warm_s = time.perf_counter() - t0
     return _warm_s

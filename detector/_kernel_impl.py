@@ -31,7 +31,8 @@ State (the streaming detector's, so a batch run continues a stream exactly; also
   sliding windows' right-end statistics by first column and length, estart (n,) the first
   cycle of the joint's run of cached sliding windows (`_cached_stats`), fwin (2n, ≥ m)
   rows 2j and 2j+1: joint j's last sliding window's filled torque sorted and in sample
-  order (`_slid_median`)):
+  order (`_slid_median`), newest (n,) int64 each joint's newest commanded change, a
+  cycle (`command.NEVER`: none)):
   hist  (4, n, 2·cap) ring of past samples Pc, Vc, Tc, Pd, stored twice over (column c and
         c + cap) so any run of samples is one slice; `w` is the newest sample's column.
   stf   (n, 8) held window results: T1, T2, T3, ranges ×3, median(T̂), newest T̂.
@@ -462,29 +463,17 @@ def _trigger(p0, p1, p2, p3, dd, jerk_max, start):
     return jerk > jerk_max or (start and p0 != p1 and p1 == p2 and p2 == p3 and p0 - p0 == 0.0)
 
 
-@njit(inline="always", **_opts)
-def _last_trigger(hist, j, base, p_now, first, g, dd, jerk_max, start):
-    """How many cycles back (`first` .. g−1) joint `j`'s newest commanded change is, or −1.
-    `p_now` this cycle's Pd, not yet in the ring (read when `first` is 0); `base` the ring
-    column it will take (the newest held sample's plus one)."""
-    for back in range(first, g):
-        col = base - back  # Pd[k-back] is at col (this cycle's when back == 0)
-        p0 = p_now if back == 0 else hist[3, j, col]
-        p1, p2, p3 = hist[3, j, col - 1], hist[3, j, col - 2], hist[3, j, col - 3]
-        if _trigger(p0, p1, p2, p3, dd, jerk_max, start):
-            return back
-    return -1
-
-
 @njit(**_opts)
-def grace_any(hist, w, q_des, prm, iprm):
-    """Some joint in its own grace this cycle (`Detector._own_grace(...).any()`), from the
-    ring `hist` whose newest column is `w` and this cycle's commands `q_des` (n,), before
-    the cycle is pushed; `prm`, `iprm` as `run`'s."""
-    cap = hist.shape[2] // 2
+def grace_any(hist, w, q_des, newest, k, prm, iprm):
+    """Some joint in its own grace at cycle `k` (`Detector._own_grace(...).any()`), from
+    each joint's newest commanded change before it (`newest`), the ring `hist` whose newest
+    column is `w` and this cycle's commands `q_des` (n,), before the cycle is pushed (its
+    change is noted by `run`); `prm`, `iprm` as `run`'s."""
+    base = w + hist.shape[2] // 2 + 1
     g, start, dd = iprm[5], iprm[6] != 0, prm[0] * prm[0]
     for j in range(q_des.shape[0]):
-        if _last_trigger(hist, j, w + cap + 1, q_des[j], 0, g, dd, prm[8], start) >= 0:
+        p1, p2, p3 = hist[3, j, base - 1], hist[3, j, base - 2], hist[3, j, base - 3]
+        if newest[j] > k - g or _trigger(q_des[j], p1, p2, p3, dd, prm[8], start):
             return True
     return False
 
@@ -511,6 +500,7 @@ def run(
     emad,
     estart,
     fwin,
+    newest,
     values,
     thresholds,
     ranges,
@@ -547,23 +537,16 @@ def run(
     hist, prm, stf, sti = _borrow(hist), _borrow(prm), _borrow(stf), _borrow(sti)
     cmed, cmad, lastbad = _borrow(cmed), _borrow(cmad), _borrow(lastbad)
     csort, csend, emed, emad = _borrow(csort), _borrow(csend), _borrow(emed), _borrow(emad)
-    estart, fwin = _borrow(estart), _borrow(fwin)
+    estart, fwin, newest = _borrow(estart), _borrow(fwin), _borrow(newest)
     x = (_borrow(x[0]), _borrow(x[1]), _borrow(x[2]), _borrow(x[3]))
     values, thresholds, ranges = _borrow(values), _borrow(thresholds), _borrow(ranges)
     readings, excess, disp, dvel = _borrow(readings), _borrow(excess), _borrow(disp), _borrow(dvel)
     filt, conditions, collision = _borrow(filt), _borrow(conditions), _borrow(collision)
     fault, jready, outliers = _borrow(fault), _borrow(jready), _borrow(outliers)
     own = np.zeros(n, dtype=np.bool_)  # the joints in their own grace
-    # Each joint's newest commanded change (a cycle): the changes of the G − 1 cycles
-    # before this call read off the ring once, then each cycle's own as it comes, so a
-    # cycle tests one change per joint rather than G (the same grace: a change depends on
-    # Pd[k−3 .. k] alone, which the ring still holds G cycles later).
+    # `newest`: each joint's newest commanded change (a cycle), noted as each cycle comes:
+    # one test per joint and cycle, and a grace may reach back past the ring.
     dd = dt * dt
-    newest = np.full(n, -(1 << 62), dtype=np.int64)
-    for j in range(n):
-        back = _last_trigger(hist, j, w + cap + 1, 0.0, 1, g, dd, prm[8], start)
-        if back > 0:
-            newest[j] = k0 - back
     for r in range(x[0].shape[0]):
         k = k0 + r
         if g > 0:

@@ -33,6 +33,8 @@ import numpy as np
 from .config import DetectorConfig
 
 __all__ = [
+    "NEVER",
+    "changes_held",
     "grace_boost",
     "grace_cycles",
     "grace_own",
@@ -66,6 +68,26 @@ def trigger(
         if cfg.grace_trigger == "jerk+start":
             hit |= (p0 != p1) & (p1 == p2) & (p2 == p3) & np.isfinite(p0)
     return np.asarray(hit)
+
+
+#: A joint's newest commanded change (a cycle number) when it has had none.
+NEVER = -(1 << 62)
+
+
+def changes_held(pd: np.ndarray, k: int, cfg: DetectorConfig) -> np.ndarray:
+    """`(n,)` int64: each joint's newest commanded change before cycle `k`, `NEVER` if
+    none, among the commands held `pd` `(n, L)` (cycles k−L .. k−1, oldest first; NaN where
+    not held) and no farther back than the grace reaches (`G − 1` cycles): what a detector
+    knows of its past changes after a reconfigure (`Detector.reconfigure`)."""
+    n = pd.shape[0]
+    out = np.full(n, NEVER, dtype=np.int64)
+    back = min(grace_cycles(cfg) - 1, pd.shape[1] - 3)
+    if back <= 0:
+        return out
+    pd = pd[:, -(back + 3) :]
+    hit = trigger(pd[:, :-3], pd[:, 1:-2], pd[:, 2:-1], pd[:, 3:], cfg)  # cycles k−back .. k−1
+    last = back - 1 - np.argmax(hit[:, ::-1], axis=1)
+    return np.where(hit.any(axis=1), k - back + last, out)
 
 
 def grace_boost(own: np.ndarray, cfg: DetectorConfig) -> np.ndarray:

@@ -52,6 +52,9 @@ MAX_RESIDUAL_MEDIAN = 9
 MAX_ADAPTIVE, MAX_ADAPTIVE_WINDOW, MAX_ADAPTIVE_FLOOR = 100.0, 2.0, 1e4
 #: Upper bound on the adaptive limit's guard, s: longer than any impact's load.
 MAX_ADAPTIVE_GUARD = 0.1
+#: Upper bound on the grace after a commanded change, s: a servo settles from a step of its
+#: command within tenths of a second; a grace of seconds would leave a moving joint unwatched.
+MAX_GRACE = 2.0
 #: Lower bound on its history, s: over a few samples P is the noise itself, and c·P flags
 #: noise (at rest: about one event a second at 0.05 s, quiet from 0.25 s on).
 MIN_ADAPTIVE_WINDOW = 0.25
@@ -64,6 +67,7 @@ INT_RANGES: dict[str, tuple[int, int]] = {
 #: The range (inclusive) of the decimal settings bounded by constants alone: what
 #: validation and the API's schema both bound.
 FLOAT_RANGES: dict[str, tuple[float, float]] = {
+    "grace": (0.0, MAX_GRACE),
     "residual_adaptive_window": (MIN_ADAPTIVE_WINDOW, MAX_ADAPTIVE_WINDOW),
     "residual_adaptive_guard": (0.0, MAX_ADAPTIVE_GUARD),
 }
@@ -118,7 +122,7 @@ class DetectorConfig:
         condition1: "position" (the paper: v1 = |ΔPc|, T1 = max |ΔPc|) or "tracking"
             (v1 = |Δ(Pc − Pd)|, T1 = max |Δ(Pc − Pd)| over the window).
         grace: s after a commanded change (below) during which a joint's conditions do not
-            raise its flag; 0 = none (the paper). At most (2·window − 2)·dt.
+            raise its flag; 0 = none (the paper). At most MAX_GRACE s.
         grace_jerk: rad/s²: a change of the commanded acceleration between two cycles
             above this is a commanded change (a new target, a hold, a resume).
         grace_trigger: what else is a commanded change: "jerk" (only the above) or
@@ -248,13 +252,7 @@ class DetectorConfig:
             raise ValueError(
                 f"condition1 must be one of {get_args(Condition1)}, got {self.condition1!r}"
             )
-        set_(self, "grace", _nonneg_float("grace", self.grace))
-        longest = (2 * self.window - 2) * self.dt
-        if round(self.grace / self.dt) > 2 * self.window - 2:
-            raise ValueError(
-                f"grace must be at most (2·window − 2)·dt = {longest:g} s "
-                f"(the detector keeps 2·window samples), got {self.grace}"
-            )
+        set_(self, "grace", _in_range("grace", self))
         set_(self, "grace_jerk", _positive_float("grace_jerk", self.grace_jerk))
         if self.grace_trigger not in get_args(GraceTrigger):
             raise ValueError(

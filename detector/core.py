@@ -8,7 +8,7 @@ import numpy as np
 
 from . import _kernel
 from .arrays import check_sample
-from .command import grace_boost, grace_cycles, grace_own
+from .command import NEVER, changes_held, grace_boost, grace_cycles, trigger
 from .config import MAX_HAMPEL_WINDOW, DetectorConfig
 from .identify import identify
 from .output import Series, StepOutput, empty_arrays
@@ -92,6 +92,9 @@ class Detector:
         self._kcsort = np.zeros((self._n, MAX_HAMPEL_WINDOW))  # sorted torque neighbourhoods
         self._kcsend = np.full(self._n, -1, dtype=np.int64)
         self._kends(self._cfg.hampel_window)
+        # Each joint's newest commanded change (a cycle; spec §9), kept from cycle to cycle
+        # by both paths: a grace may reach farther back than the samples held.
+        self._changes = np.full(self._n, NEVER, dtype=np.int64)
 
     def _kends(self, hampel_window: int) -> None:
         """The kernel's stores of sliding windows, reset by any reconfigure: truncated-window
@@ -166,7 +169,9 @@ class Detector:
         if self._peak is None:
             return static, residual_flags(r, valid, static)
         if self._impl is not None:
-            grace = cfg.grace > 0 and self._impl.grace_any(self._hist, self._w, q_des, *self._kprm)
+            grace = cfg.grace > 0 and self._impl.grace_any(
+                self._hist, self._w, q_des, self._changes, self._count, *self._kprm
+            )
             c, floor = cfg.residual_adaptive, cfg.residual_adaptive_floor
             return self._peak.limit_step(self._impl, r, valid, static, c, floor, not grace)
         peak = self._peak.peak()
@@ -176,10 +181,12 @@ class Detector:
         limit = adaptive_limit(static, peak, cfg.residual_adaptive, cfg.residual_adaptive_floor)
         return limit, residual_flags(r, valid, limit)
 
-    def _own_grace(self, q_des: np.ndarray) -> np.ndarray:
-        """`grace_own` of this cycle, from the stored commands (call before pushing it)."""
-        pd = np.concatenate([self._latest(grace_cycles(self._cfg) + 2)[3], q_des[:, None]], axis=1)
-        return grace_own(pd, self._cfg)
+    def _own_grace(self, q_des: np.ndarray, k: int) -> np.ndarray:
+        """`(n,)` bool: the joints in their own grace at cycle `k` (spec §9), noting this
+        cycle's commanded changes (call once a cycle, before pushing it; the numpy path)."""
+        p3, p2, p1 = self._latest(3)[3].T
+        self._changes[trigger(p3, p2, p1, q_des, self._cfg)] = k
+        return self._changes > k - grace_cycles(self._cfg)
 
     def reconfigure(self, cfg: DetectorConfig) -> None:
         """Apply new settings from the next cycle on, keeping the stored samples.
@@ -210,6 +217,9 @@ class Detector:
         self._kcsend[:] = -1
         self._kends(cfg.hampel_window)
         self._stale = True
+        # The commanded changes judged anew by the new settings, as far back as held.
+        held = self._latest(min(self._count, self._cap))[3]
+        self._changes = changes_held(held, self._count, cfg)
 
     def _start_at(self, k0: int) -> None:
         """Make this fresh kernel detector's next cycle `k0`, with nothing before it (as
@@ -274,8 +284,8 @@ class Detector:
         # The grace mask, once a cycle, for whoever reads it: the adaptive limit, and the
         # numpy path's conditions after start-up (the kernel computes its own).
         own = None
-        if cfg.grace > 0 and self._impl is None and (self._peak is not None or k >= m):
-            own = self._own_grace(sig[3])
+        if cfg.grace > 0 and self._impl is None:
+            own = self._own_grace(sig[3], k)
         res = None
         if self._obs is not None:
             mom = check_terms("momentum", momentum, shape, cfg.mode)
@@ -337,7 +347,7 @@ class Detector:
             self._hist, self._w, k0, self._stale, x, prm, iprm, sliding,
             self._kstf, self._ksti, self._kcmed, self._kcmad, self._kfresh, self._klastbad,
             self._kcsort, self._kcsend, self._kemed, self._kemad, self._kestart, self._kfwin,
-            *arrays,
+            self._changes, *arrays,
         )  # fmt: skip
         self._count += x[0].shape[0]
         if self._count > m:

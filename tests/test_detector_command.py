@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from strategies import configs, signals
 
-from detector import Detector, DetectorConfig, Series, detect
+from detector import Detector, DetectorConfig, Series, _kernel, detect
 from detector.command import grace_series, grace_step
 
 FIELDS = [f.name for f in fields(Series) if f.name not in ("ready", "joint_ids")]
@@ -19,10 +19,10 @@ SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[Healt
 @st.composite
 def command_configs(draw):
     cfg = draw(configs())
-    g_max = (2 * cfg.window - 2) * cfg.dt
+    beyond = 3 * cfg.window * cfg.dt  # past the 2·window samples held
     return cfg.replace(
         condition1=draw(st.sampled_from(["position", "tracking"])),
-        grace=draw(st.sampled_from([0.0, cfg.dt, 3 * cfg.dt, g_max])),
+        grace=draw(st.sampled_from([0.0, cfg.dt, 3 * cfg.dt, beyond])),
         grace_jerk=draw(st.sampled_from([0.5, 3.0, 1e6])),
         grace_trigger=draw(st.sampled_from(["jerk", "jerk+start"])),
         grace_scale=draw(st.sampled_from([1.0, 2.0, 1e3])),
@@ -98,7 +98,7 @@ def test_paper_preset_is_unchanged():
     [
         ({"condition1": "velocity"}, "condition1"),
         ({"grace": -0.1}, "grace"),
-        ({"grace": 0.5}, "grace"),  # > (2·20 − 2)·0.008 = 0.304 s
+        ({"grace": 2.5}, "grace"),  # > MAX_GRACE
         ({"grace": "0.1"}, "grace"),
         ({"grace_jerk": 0.0}, "grace_jerk"),
         ({"grace_jerk": float("nan")}, "grace_jerk"),
@@ -189,3 +189,68 @@ def test_grace_silences_the_joint_whose_command_jumped():
     base = DetectorConfig(update="sliding", fusion="all")
     assert detect(*sig, base).collision[100:110].any()
     assert not detect(*sig, base.replace(grace=0.15)).collision.any()
+
+
+def _noisy_ramp(k0: int, t_len: int = 200, n: int = 2, seed: int = 3):
+    """Signals at rest until joint 0's command starts a ramp at cycle `k0` (commanded
+    changes at `k0` and `k0 + 1`), then runs on; noise on the readings."""
+    rng = np.random.default_rng(seed)
+    q_des = np.zeros((t_len, n))
+    q_des[k0:, 0] = 0.01 * np.arange(1, t_len - k0 + 1)
+    q = q_des + rng.normal(0, 1e-4, (t_len, n))
+    qd = rng.normal(0, 1e-2, (t_len, n))
+    tau = rng.normal(0, 0.05, (t_len, n))
+    return q, qd, tau, q_des
+
+
+@pytest.mark.parametrize("impl", ["numpy", "numba"])
+def test_a_grace_reaches_past_the_samples_held(impl):
+    """A grace of 40 cycles with a window of 5 (10 samples held): the commanded change is
+    remembered, not read back from the samples, in the stream and in batch; every joint's
+    thresholds are doubled from the change until 40 cycles after the last one."""
+    if impl == "numba":
+        pytest.importorskip("numba")
+    sig = _noisy_ramp(100)
+    cfg = DetectorConfig(window=5, hampel_window=3, grace=40 * 0.008, grace_scale=2.0)
+    plain = detect(*sig, cfg.replace(grace_scale=1.0))
+    before = _kernel.name()
+    _kernel.use(impl)
+    try:
+        runs = [detect(*sig, cfg), Detector(cfg, n_joints=2).run(*sig)]
+    finally:
+        _kernel.use(before)  # type: ignore[arg-type]
+    k = np.arange(200)
+    expect = np.where((k >= 100) & (k <= 101 + 39), 2.0, 1.0)
+    for got in runs:
+        ready = plain.thresholds[:, 0, 0] > 0
+        ratio = got.thresholds[ready, 0, 0] / plain.thresholds[ready, 0, 0]
+        np.testing.assert_array_equal(ratio, expect[ready])
+        assert not got.collision[100:141, 0].any()  # the ramp's own joint, in its grace
+
+
+@pytest.mark.parametrize(
+    "change",
+    [{"grace_jerk": 1e6}, {"grace": 0.08}, {"window": 7}, {"grace": 0.0}, {"hampel_window": 5}],
+    ids=lambda c: ",".join(f"{k}={v}" for k, v in c.items()),
+)
+@pytest.mark.parametrize("cut", [104, 130])  # the changes held, or no longer held
+def test_after_a_reconfigure_both_paths_judge_the_changes_held_alike(change, cut):
+    """A live change of settings re-judges the commanded changes among the samples held
+    (older ones are forgotten), identically on the numpy path and the kernel."""
+    pytest.importorskip("numba")
+    sig = _noisy_ramp(100)
+    cfg = DetectorConfig(window=5, hampel_window=3, grace=40 * 0.008, grace_scale=2.0)
+    runs = []
+    for impl in ("numpy", "numba"):
+        before = _kernel.name()
+        _kernel.use(impl)  # type: ignore[arg-type]
+        try:
+            det = Detector(cfg, n_joints=2)
+            a = det.run(*(s[:cut] for s in sig))
+            det.reconfigure(cfg.replace(**change))
+            runs.append((a, det.run(*(s[cut:] for s in sig))))
+        finally:
+            _kernel.use(before)  # type: ignore[arg-type]
+    for ref, got in zip(runs[0], runs[1], strict=True):
+        for name in FIELDS:
+            np.testing.assert_array_equal(getattr(got, name), getattr(ref, name), err_msg=name)

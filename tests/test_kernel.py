@@ -63,7 +63,7 @@ def _stream(sig, cfg, momentum=None, beta=None) -> Series:
 def every_option(draw, max_window: int = 12) -> DetectorConfig:
     """`configs()` plus the command-aware options (condition 1 tracking, grace)."""
     cfg = draw(configs(max_window))
-    g = draw(st.integers(0, 2 * cfg.window - 2))
+    g = draw(st.integers(0, 3 * cfg.window))  # a grace may reach past the samples held
     return cfg.replace(
         condition1=draw(st.sampled_from(["position", "tracking"])),
         grace=g * cfg.dt,

@@ -56,4 +56,28 @@ def test_session_at_1khz_runs_the_sliding_detector_at_1ms():
     assert health["control_dt"] == 0.001
     assert health["cycles"] >= 300 and health["errors"] == 0
     assert cfg["dt"] == 0.001 and cfg["update"] == "sliding"
-    assert cfg["grace"] == pytest.approx(0.038)  # cut to what 2·window samples hold
+    assert cfg["grace"] == pytest.approx(0.15)  # the simulator's, in s at every rate
+
+
+def test_motion_switches_at_1khz_raise_no_false_alarm():
+    """At 1 kHz the grace stays the simulator's 0.15 s (150 cycles, past the 40 samples
+    the detector holds): switching motions raised a residual false alarm 42-48 ms after
+    each switch when the grace was cut to what the samples held (38 ms)."""
+    settings = AppSettings(
+        fast=True, headless=True, seed=4, control_dt=control_dt_for_rate(1000, 0.001)
+    )
+    with Session(settings) as s:
+
+        def run_for(cycles: int) -> None:
+            end = s.health()["cycles"] + cycles
+            deadline = time.monotonic() + 120
+            while s.health()["cycles"] < end and time.monotonic() < deadline:
+                time.sleep(0.02)
+
+        run_for(3000)  # start-up and the adaptive limit's history
+        for motion in ("twist", "wave", "idle", "squat"):
+            s.set_motion(motion)
+            run_for(2000)
+        events, health = s.events(), s.health()
+    assert health["errors"] == 0
+    assert events == [], [(e["t_start"], e["joints"]) for e in events]
