@@ -32,6 +32,35 @@ def _law(servo, j, q, qd, q_des):
 
 
 @njit(inline="always", **_opts)
+def _observed(t, law, g, gate_mode, max_gated, kept, run, j):
+    """The torque the observer integrates for joint `j`'s reading `t` (`gate_torque`, then
+    `servo_torque` when `gate_mode` is 2), the gate's `kept` and `run` updated."""
+    bad = abs(t - law) > g and abs(t - kept[j]) > g and run[j] < max_gated
+    if not bad and t - t == 0.0:
+        kept[j] = t
+    run[j] = run[j] + 1 if bad else 0
+    gated = law if bad else t
+    return law if (gate_mode == 2 and abs(t - law) <= g) else gated
+
+
+@njit(inline="always", **_opts)
+def _observe(buf, j, w, pc, bc, full, state, a, dt, scratch):
+    """One update of joint `j`'s observer (`state` rows r, p_prev, has_prev) from the
+    centre's momentum `pc` and β `bc` and the median of the torques in `buf`; whether it
+    was valid (`full`: the median window is full, and every input finite)."""
+    ok = full and (pc - pc) + (bc - bc) == 0.0
+    for i in range(w):
+        ok = ok and buf[0, i, j] - buf[0, i, j] == 0.0
+    if ok and state[2, j] != 0.0:
+        e = (pc - state[1, j]) / dt - _median_of(buf, j, w, scratch) + bc
+        state[0, j] = a * state[0, j] + (1.0 - a) * e
+    if ok:
+        state[1, j] = pc
+    state[2, j] = 1.0 if ok else 0.0
+    return ok
+
+
+@njit(inline="always", **_opts)
 def _median_of(buf, j, w, scratch):
     """Median of the finite `buf[0, :w, j]` (odd `w`): `residual.median_window`'s value."""
     if w == 1:
@@ -66,19 +95,12 @@ def observer_step(
     n = p.shape[0]
     w = buf.shape[1]
     d = (w - 1) // 2
-    b = 1.0 - a
     scratch = np.empty(w)
     for j in range(n):
         t = x[2, j]
         if gate_mode > 0:
-            g = servo[0, j]
             law = _law(servo, j, x[0, j], x[1, j], x[3, j])
-            bad = abs(t - law) > g and abs(t - kept[j]) > g and run[j] < max_gated
-            if not bad and t - t == 0.0:
-                kept[j] = t
-            run[j] = run[j] + 1 if bad else 0
-            gated = law if bad else t
-            t = law if (gate_mode == 2 and abs(t - law) <= g) else gated
+            t = _observed(t, law, servo[0, j], gate_mode, max_gated, kept, run, j)
         for i in range(w - 1):
             buf[0, i, j], buf[1, i, j], buf[2, i, j] = (
                 buf[0, i + 1, j],
@@ -87,16 +109,7 @@ def observer_step(
             )
         buf[0, w - 1, j], buf[1, w - 1, j], buf[2, w - 1, j] = t, p[j], beta[j]
         pc, bc = buf[1, w - 1 - d, j], buf[2, w - 1 - d, j]
-        ok = count >= w and (pc - pc) + (bc - bc) == 0.0
-        for i in range(w):
-            ok = ok and buf[0, i, j] - buf[0, i, j] == 0.0
-        valid[j] = ok
-        if ok and state[2, j] != 0.0:
-            e = (pc - state[1, j]) / dt - _median_of(buf, j, w, scratch) + bc
-            state[0, j] = a * state[0, j] + b * e
-        if ok:
-            state[1, j] = pc
-        state[2, j] = 1.0 if ok else 0.0
+        valid[j] = _observe(buf, j, w, pc, bc, count >= w, state, a, dt, scratch)
         r_out[j] = state[0, j]
 
 
@@ -143,7 +156,6 @@ def residual_run(q, qd, tau, q_des, p, beta, servo, gate_mode, max_gated, w, a, 
     output at cycle k the observer's value for cycle k − (w − 1) / 2."""
     n_cycles, n = tau.shape
     d = (w - 1) // 2
-    b = 1.0 - a
     kept = np.full(n, np.nan)
     run = np.zeros(n, dtype=np.int64)
     state = np.zeros((3, n))  # r, p_prev, has_prev
@@ -154,30 +166,13 @@ def residual_run(q, qd, tau, q_des, p, beta, servo, gate_mode, max_gated, w, a, 
         for j in range(n):
             t = tau[k, j]
             if gate_mode > 0:
-                g = servo[0, j]
                 law = _law(servo, j, q[k, j], qd[k, j], q_des[k, j])
-                bad = abs(t - law) > g and abs(t - kept[j]) > g and run[j] < max_gated
-                if not bad and t - t == 0.0:
-                    kept[j] = t
-                run[j] = run[j] + 1 if bad else 0
-                gated = law if bad else t
-                t = law if (gate_mode == 2 and abs(t - law) <= g) else gated
+                t = _observed(t, law, servo[0, j], gate_mode, max_gated, kept, run, j)
             buf[0, row, j] = t
-        c = k - d
+        c = max(k - d, 0)
         for j in range(n):
-            ok = k >= w - 1
-            if ok:
-                pc, bc = p[c, j], beta[c, j]
-                ok = (pc - pc) + (bc - bc) == 0.0
-                for i in range(w):
-                    ok = ok and buf[0, i, j] - buf[0, i, j] == 0.0
-                if ok and state[2, j] != 0.0:
-                    e = (pc - state[1, j]) / dt - _median_of(buf, j, w, scratch) + bc
-                    state[0, j] = a * state[0, j] + b * e
-                if ok:
-                    state[1, j] = pc
-            state[2, j] = 1.0 if ok else 0.0
-            valid[k, j] = ok
+            full = k >= w - 1
+            valid[k, j] = _observe(buf, j, w, p[c, j], beta[c, j], full, state, a, dt, scratch)
             r_out[k, j] = state[0, j]
 
 

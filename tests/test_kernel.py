@@ -102,6 +102,20 @@ def test_kernel_equals_numpy_on_random_series(sig, cfg):
         _same(_stream(sig, cfg), ref)
 
 
+def _servo_gate(servo: str | None, n: int) -> dict:
+    """The servo gate's settings for `n` joints (law 20 (q_des − q) − 0.3 q̇): None (off),
+    "reading", "servo" or "servo-limited" (the law clipped at ±2 N·m)."""
+    if servo is None:
+        return {}
+    return dict(
+        residual_gate=(0.5,) * n,
+        residual_servo_kp=(20.0,) * n,
+        residual_servo_kv=(0.3,) * n,
+        residual_servo_limit=(2.0,) * n if servo == "servo-limited" else None,
+        residual_torque="reading" if servo == "reading" else "servo",
+    )
+
+
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     sig=signals(max_t=80, max_n=3, nonfinite=True),
@@ -125,15 +139,7 @@ def test_kernel_equals_numpy_in_the_residual_modes(
     beta = rng.normal(0, 1.0, (t, n))
     momentum[rng.random((t, n)) < 0.02] = np.nan
     beta[rng.random((t, n)) < 0.02] = np.inf
-    gate = {}
-    if servo is not None:
-        gate = dict(
-            residual_gate=(0.5,) * n,
-            residual_servo_kp=(20.0,) * n,
-            residual_servo_kv=(0.3,) * n,
-            residual_servo_limit=(2.0,) * n if servo == "servo-limited" else None,
-            residual_torque="reading" if servo == "reading" else "servo",
-        )
+    gate = _servo_gate(servo, n)
     cfg = cfg.replace(
         mode=mode,
         residual_threshold=(0.5,) * n,
@@ -304,14 +310,7 @@ def test_the_compiled_batch_residual_equals_numpy_where_its_limit_comes_down(
     numpy path and the stream, on runs whose adaptive limit is lowered and raised again
     (most of them: `_quiet_residual`; the reconfigure test above checks that it does)."""
     sig, mom, beta = _quiet_residual(np.random.default_rng(seed), t_len, n, servo is not None)
-    gate = {}
-    if servo is not None:
-        gate = dict(
-            residual_gate=(0.5,) * n,
-            residual_servo_kp=(20.0,) * n,
-            residual_servo_kv=(0.3,) * n,
-            residual_torque=servo,
-        )
+    gate = _servo_gate(servo, n)
     cfg = DetectorConfig(
         update="sliding",
         mode="residual",
