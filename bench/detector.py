@@ -7,7 +7,8 @@ straightforward reference measured in the same run, with the ratio:
 
 - one streaming `Detector.step` per update mode (median, p99, µs) against the naive numpy
   detector below (recomputes the whole window every cycle); the detector's steps and the
-  naive ones are interleaved so that load from other processes hits both alike;
+  naive ones are interleaved so that load from other processes hits both alike; then the
+  step alone on the same cycles (nothing between steps: its own tail, p99/median);
 - batch `detect` per update mode (M joint-samples/s and × real time at 125 Hz) on
   `--minutes` of data, on every core (its default) and on one thread, against the
   pure-numpy path (`JOINTGUARD_KERNEL=numpy`, the reference and fallback) on the same
@@ -124,13 +125,24 @@ def bench_step(cycles: int, n: int) -> dict[str, Any]:
                 ours.append((t1 - t0) * 1e6)
                 theirs.append((t2 - t1) * 1e6)
                 agree += update == "sliding" and bool((res.collision == ref).all())
-        o, r = _stats(ours), _stats(theirs)
+        # The same cycles on a fresh detector with nothing in between: the naive step's
+        # work evicts the detector's state from the caches (median about 2× and the tail
+        # longer when interleaved), which is the ratio's condition but not the step's own.
+        fresh, alone = Detector(cfg, n_joints=n), []
+        for k in range(cycles):
+            row = [s[k] for s in sig]
+            t0 = time.perf_counter()
+            fresh.step(*row)
+            if k >= 2 * cfg.window:
+                alone.append((time.perf_counter() - t0) * 1e6)
+        o, r, a = _stats(ours), _stats(theirs), _stats(alone)
         out[update] = {
             **o,
             "naive": r,
             "ratio_median": o["median_us"] / r["median_us"],
             "ratio_p99": o["p99_us"] / r["p99_us"],
             "p99_over_median": o["p99_us"] / o["median_us"],
+            "alone": {**a, "p99_over_median": a["p99_us"] / a["median_us"]},
         }
         if update == "sliding":
             out[update]["flags_agree"] = f"{agree}/{len(ours)}"
@@ -241,6 +253,11 @@ def _print(report: dict[str, Any]) -> None:
                 f"   naive {nv['median_us']:7.1f}µs {nv['p99_us']:7.1f}µs  -> "
                 f"{f['ratio_median']:.3f}x median, {f['ratio_p99']:.3f}x p99; "
                 f"p99/median {f['p99_over_median']:.2f}"
+            )
+            a = f["alone"]
+            print(
+                f"     {'':7s}   alone      {a['median_us']:7.1f}µs {a['p99_us']:7.1f}µs"
+                f"   (nothing between steps)  p99/median {a['p99_over_median']:.2f}"
             )
     for n, d in report["detect"].items():
         for update in ("block", "sliding"):
