@@ -281,8 +281,8 @@ class Detector:
             check_sample("q_des", q_des, shape),
         ]
         cfg, k, m = self._cfg, self._count, self._cfg.window
-        # The grace mask, once a cycle, for whoever reads it: the adaptive limit, and the
-        # numpy path's conditions after start-up (the kernel computes its own).
+        # The numpy path's grace mask, once a cycle (noting the cycle's commanded changes),
+        # for the adaptive limit and the conditions; the kernel notes and reads its own.
         own = None
         if cfg.grace > 0 and self._impl is None:
             own = self._own_grace(sig[3], k)
