@@ -30,6 +30,7 @@ from typing import Any, Literal, get_args
 import numpy as np
 
 from detector import signal_settings
+from detector.command import grace_cycles
 
 from .recording import RecordedJoint, Recording
 
@@ -421,14 +422,15 @@ def comparable_from(rec: Recording, cfg: Any) -> int:
     """The first row from which a fresh detector of settings `cfg` (a `DetectorConfig`) can
     give the recorded flags: 0 for a file that starts with its session; for one started
     mid-session (the live detector was warm), once the fresh one is ready (on the recorded
-    blocks: `phase_row`) and, with the residual's adaptive limit, once that limit has its
-    `W + G` cycles of history (before, a fresh limit is the static one where the live one
-    was already lowered)."""
+    blocks: `phase_row`), once a commanded change before the file's start can no longer
+    hold a grace (`grace` cycles and the 3 a change is judged from) and, with the
+    residual's adaptive limit, once that limit has its `W + G` cycles of history (before,
+    a fresh limit is the static one where the live one was already lowered)."""
     held = rec.metadata.get("detector_samples_held", 0)
     if not held:
         return 0
     row = phase_row(rec) if cfg.update == "block" else -1
-    warm = cfg.window
+    warm = max(cfg.window, grace_cycles(cfg) + 3)
     if cfg.uses_residual:
         warm = max(warm, cfg.adaptive_cycles + cfg.adaptive_guard_cycles)
     return min(rec.n_cycles, warm + max(row, 0))
