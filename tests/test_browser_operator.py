@@ -294,6 +294,41 @@ def test_event_log_row_names_the_joints_and_the_peak_force(page, api):
     page.get_by_role("button", name="Close the event log").click()
 
 
+def test_the_event_log_keeps_the_readers_place_when_an_event_arrives(page, api):
+    """A new event rebuilds the Events tab's table; a reader scrolled down to older
+    entries stays there (the table's scroller is viser's element, which the rebuild
+    keeps), rather than being thrown back to the newest."""
+    links = [WRIST, "l_arm_wr_p_link", "head_p_link", "r_leg_kn_p_link"]
+
+    def closed() -> int:
+        return sum(1 for e in api.get("/api/events").json() if not e["open"])
+
+    def hit(i: int) -> None:
+        n = closed()
+        api.post("/api/hits", json={"link": links[i % len(links)], "intensity": "hard"})
+        wait_for(lambda: closed() > n, timeout=30, what=f"hit {i}'s event closed")
+
+    for i in range(14):  # rows enough to scroll in 55vh of a 640 px viewport
+        hit(i)
+    _tab(page, "Events")
+    scroller = page.locator("div:has(> #jg-events) >> visible=true").first
+    scroller.wait_for(state="visible", timeout=30_000)
+    wait_for(
+        lambda: scroller.evaluate("el => el.scrollHeight > el.clientHeight + 50"),
+        timeout=30,
+        what="the Events table taller than its scroller",
+    )
+    scroller.evaluate("el => { el.scrollTop = el.scrollHeight; }")
+    bottom = scroller.evaluate("el => el.scrollTop")
+    assert bottom > 50
+    newest = max(e["event_id"] for e in api.get("/api/events").json())
+    hit(99)
+    row = page.locator(f"#jg-events tbody[data-event='{newest + 1}'] >> visible=true")
+    wait_for(lambda: row.count() > 0, timeout=30, what="the new event's row in the tab")
+    kept = scroller.evaluate("el => el.scrollTop")
+    assert kept > bottom / 2, (bottom, kept)  # not back at the top (0)
+
+
 def test_a_hit_no_joint_feels_is_listed_as_not_flagged(page, api):
     # A frontal chest hit loads no joint of the mounted robot (docs/detector.md).
     r = api.post("/api/hits", json={"link": "chest_link", "intensity": "hard",

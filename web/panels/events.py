@@ -237,8 +237,14 @@ def event_table(
         if total > len(rows)
         else ""
     ) + KEY
+    # The scroller is viser's own element around this HTML (CSS :has), not a div of ours:
+    # a new event replaces this HTML, and a div of ours would come back scrolled to the
+    # top, losing the reader's place among older entries; viser's element keeps its
+    # scroll position across the replacement.
+    size = "".join(ch for ch in height if ch.isalnum())
     return (
-        f"{_CSS}<div id='jg-events' style='max-height:{height};overflow:auto'>"
+        f"{_CSS}<style>div:has(> #jg-events.h{size}){{max-height:{height};overflow:auto}}"
+        f"</style><div id='jg-events' class='h{size}'>"
         f"<table class='jgev'>{head}{''.join(rows)}</table></div>{note}"
     )
 
