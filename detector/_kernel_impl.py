@@ -52,7 +52,6 @@ from ._kernel import NO_RUN
 
 # The residual's compiled functions, served from here (`_kernel.active()`).
 from ._kernel_residual import (
-    grace_rows,
     limit_run,
     limit_step,
     observer_step,
@@ -476,6 +475,24 @@ def grace_any(hist, w, q_des, newest, k, prm, iprm):
         if newest[j] > k - g or _trigger(q_des[j], p1, p2, p3, dd, prm[8], start):
             return True
     return False
+
+
+@njit(**_opts)
+def grace_rows(q_des, dt, jerk_max, g, start, out):
+    """`out` (T,) bool: some joint in its own grace at each cycle of a run (spec §9;
+    `command.grace_series(...)[0].any(axis=1)`), from `q_des` (T, n)."""
+    n_cycles, n = q_des.shape
+    dd = dt * dt
+    newest = np.full(n, -(1 << 62), dtype=np.int64)
+    for k in range(n_cycles):
+        body = False
+        for j in range(n):
+            if k >= 3:
+                p0, p1, p2, p3 = q_des[k, j], q_des[k - 1, j], q_des[k - 2, j], q_des[k - 3, j]
+                if _trigger(p0, p1, p2, p3, dd, jerk_max, start):
+                    newest[j] = k
+            body = body or newest[j] > k - g
+        out[k] = body
 
 
 @njit(**_opts)

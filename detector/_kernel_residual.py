@@ -7,9 +7,9 @@ operation, so both give the same values (`tests/test_kernel.py`). Imported by
   calls a cycle, about 100 µs of a 150 µs `Detector.step` at 1 kHz with the simulator's
   settings.
 - In batch, a whole run in one pass cycle after cycle (`residual_run`:
-  `residual.residual_series`) and its limit and flag (`limit_run`, with `grace_rows`:
-  what `detector.batch` computes with `recent_peak`, `residual_limit`, `residual_flags`),
-  every `(T, n)` array read in memory order.
+  `residual.residual_series`) and its limit and flag (`limit_run`, with
+  `_kernel_impl.grace_rows`: what `detector.batch` computes with `recent_peak`,
+  `residual_limit`, `residual_flags`), every `(T, n)` array read in memory order.
 """
 
 from __future__ import annotations
@@ -174,27 +174,6 @@ def residual_run(q, qd, tau, q_des, p, beta, servo, gate_mode, max_gated, w, a, 
             full = k >= w - 1
             valid[k, j] = _observe(buf, j, w, p[c, j], beta[c, j], full, state, a, dt, scratch)
             r_out[k, j] = state[0, j]
-
-
-@njit(**_opts)
-def grace_rows(q_des, dt, jerk_max, g, start, out):
-    """`out` (T,) bool: some joint in its own grace at each cycle of a run (spec §9;
-    `command.grace_series(...)[0].any(axis=1)`), from `q_des` (T, n)."""
-    n_cycles, n = q_des.shape
-    dd = dt * dt
-    newest = np.full(n, -(1 << 62), dtype=np.int64)
-    for k in range(n_cycles):
-        body = False
-        for j in range(n):
-            if k >= 3:
-                p0, p1, p2, p3 = q_des[k, j], q_des[k - 1, j], q_des[k - 2, j], q_des[k - 3, j]
-                jerk = abs((p0 - p3) - 3.0 * (p1 - p2)) / dd
-                if jerk > jerk_max or (
-                    start and p0 != p1 and p1 == p2 and p2 == p3 and p0 - p0 == 0.0
-                ):
-                    newest[j] = k
-            body = body or newest[j] > k - g
-        out[k] = body
 
 
 @njit(**_opts)
