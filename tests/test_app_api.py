@@ -145,10 +145,10 @@ def test_hits_say_whether_a_joint_flagged_them(api):
     assert hit["event_id"] in {e["event_id"] for e in api.get("/api/events").json()}
     # A frontal chest hit: no moment about the torso yaw, the only joint that carries the
     # chest of the mounted robot (docs/detector.md). After its matching window: unflagged.
-    r = api.post("/api/hits", json={"link": "chest_link", "intensity": "hard",
-                                    "direction": [-1.0, 0.0, 0.0]})  # fmt: skip
-    assert r.status_code == 200, r.text
-    chest = wait_for(lambda: _outcome(api, r.json()["hit_id"]))
+    # Landed once the wrist's event has closed: a hit while any event is open counts as
+    # felt by it (`app.events`), which made this test fail now and then.
+    chest_id = hit_when_quiet(api, link="chest_link", direction=[-1.0, 0.0, 0.0])
+    chest = wait_for(lambda: _outcome(api, chest_id))
     assert chest["flagged"] is False and chest["event_id"] is None
     assert chest["t_contact"] is not None and chest["peak_force"] > 100
 
