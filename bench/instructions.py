@@ -113,7 +113,9 @@ def main(argv: list[str] | None = None) -> int:
     root = str(Path(__file__).resolve().parents[1])
     # The start-up of two processes differs by up to 0.5 % of its 3.7 G instructions (its
     # hashing, the caches it loads): `--cycles` makes the difference a small part of it.
-    env = {**os.environ, **valgrind_cpu(), "PYTHONHASHSEED": "0"}
+    # One BLAS thread: OpenBLAS's idle threads spin, and what they count depends on timing
+    # (hundreds of instructions per joint-sample on a loaded machine).
+    env = {**os.environ, **valgrind_cpu(), "PYTHONHASHSEED": "0", "OPENBLAS_NUM_THREADS": "1"}
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [root, env.get("PYTHONPATH")]))
     # Compile (or load) the kernel for valgrind's processor natively: under valgrind a
     # compile takes minutes.
