@@ -207,7 +207,7 @@ def warm() -> float | None:
                 np.zeros((n, cfg.hampel_window)), np.full(n, -1),
                 np.zeros((n, 2 * cfg.window, 1)), np.zeros((n, 2 * cfg.window, 1)),
                 np.full(n, NO_RUN), np.zeros((2 * n, 2 * cfg.window)), np.zeros(n, np.int64),
-                *outputs((t_len, n)),
+                np.zeros((n, cfg.window + 1, 6)), *outputs((t_len, n)),
             )  # fmt: skip
         # The residual in batch (`residual.residual_series`, `batch._residual`).
         z, zb = np.zeros((5, 1)), np.zeros((5, 1), dtype=bool)

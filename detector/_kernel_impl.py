@@ -32,7 +32,8 @@ State (the streaming detector's, so a batch run continues a stream exactly; also
   cycle of the joint's run of cached sliding windows (`_cached_stats`), fwin (2n, ≥ m)
   rows 2j and 2j+1: joint j's last sliding window's filled torque sorted and in sample
   order (`_slid_median`), newest (n,) int64 each joint's newest commanded change, a
-  cycle (`command.NEVER`: none)):
+  cycle (`command.NEVER`: none), vmax (n, window + 1, 6) block maxima of the samples'
+  fill-independent quantities, kept in sliding updates (`_vh_push`, `_vh_read`)):
   hist  (4, n, 2·cap) ring of past samples Pc, Vc, Tc, Pd, stored twice over (column c and
         c + cap) so any run of samples is one slice; `w` is the newest sample's column.
   stf   (n, 8) held window results: T1, T2, T3, ranges ×3, median(T̂), newest T̂.
@@ -230,7 +231,7 @@ def _finite_row(x, r, j):
 @njit(inline="always", **_opts)
 def _window(
     hist, j, a, m, h, prm, linear, tracking, work, comp, stf, sti, finite, cached, cmed, cmad,
-    sliding, k, emed, emad, estart, fwin,
+    sliding, k, emed, emad, estart, fwin, vmax, vr,
 ):  # fmt: skip
     """Window results of joint `j` from its `m` samples `hist[:, j, a : a+m]` (oldest
     first) into `stf[j]`, `sti[j]`. Non-finite samples take no part (spec §6): unless
@@ -238,7 +239,9 @@ def _window(
     `cached`: `cmed`, `cmad` hold the centred statistics of the window's samples (used
     when the window is finite). Sliding cycle `k`: `estart[j]` is the first of the
     unbroken run of cycles up to `k` that took the cached path, which stores the
-    truncated windows' statistics in `emed`, `emad` for `_cached_stats` to reuse."""
+    truncated windows' statistics in `emed`, `emad` for `_cached_stats` to reuse. `vr`
+    (sliding, -1: none): the cycle's phase in `vmax`'s blocks, whose maxima give the
+    window's fill-independent results (`_vh_read`)."""
     if finite and cached:
         if not sliding:
             _cached_stats(hist, j, a, m, h, cmed, cmad, work, emed, emad, False, False)
@@ -248,15 +251,15 @@ def _window(
             # The left ends' windows were stored at cycles k - m + h + 1 .. k - m + 2h.
             reuse = estart[j] <= k - m + h + 1
             _cached_stats(hist, j, a, m, h, cmed, cmad, work, emed, emad, reuse, True)
-            _finish(hist, j, a, m, prm, linear, tracking, work, stf, sti, j, False)
+            _finish(hist, j, a, m, prm, linear, tracking, work, stf, sti, j, False, vmax, vr)
             stf[j, 6] = _slid_median(work, m, fwin, j, estart[j] < k)
             return
-        _finish(hist, j, a, m, prm, linear, tracking, work, stf, sti, j, True)
+        _finish(hist, j, a, m, prm, linear, tracking, work, stf, sti, j, True, vmax, -1)
         return
     estart[j] = NO_RUN
     if finite:
         _local_stats(hist, j, a, m, h, work)
-        _finish(hist, j, a, m, prm, linear, tracking, work, stf, sti, j, True)
+        _finish(hist, j, a, m, prm, linear, tracking, work, stf, sti, j, True, vmax, -1)
         return
     c = 0
     for i in range(m):
@@ -271,7 +274,7 @@ def _window(
         sti[j, 1] = 0
         return
     _local_stats(comp, 0, 0, c, h, work)
-    _finish(comp, 0, 0, c, prm, linear, tracking, work, stf, sti, j, True)
+    _finish(comp, 0, 0, c, prm, linear, tracking, work, stf, sti, j, True, vmax, -1)
 
 
 @njit(**_opts)
@@ -369,9 +372,11 @@ def _slid_median(work, m, fwin, j, cont):
 
 
 @njit(inline="always", **_opts)
-def _finish(src, js, a, c, prm, linear, tracking, work, stf, sti, j, median):
+def _finish(src, js, a, c, prm, linear, tracking, work, stf, sti, j, median, vmax, vr):
     """The rest of `_window` for `c` finite samples `src[:, js, a : a+c]` whose local
-    median and MAD are in `work`: outliers, the filled torque, requirements, ranges."""
+    median and MAD are in `work`: outliers, the filled torque, requirements, ranges.
+    `vr` >= 0: the results that do not depend on the fill (T1, T2, the position and
+    velocity ranges) come from `vmax` (`_vh_read`), the loop computes the others."""
     dt, n_sigmas = prm[0], prm[1]
     # Views and zero-based loops: no negative-index fix-up per access, no branch on
     # `tracking` per sample (every value here is finite: selects, not max()/min()).
@@ -412,6 +417,21 @@ def _finish(src, js, a, c, prm, linear, tracking, work, stf, sti, j, median):
                 fill[i] = tor[hi]
             else:
                 fill[i] = med
+    if vr >= 0:
+        _vh_read(vmax, j, vr, c, stf)
+        t3 = -np.inf
+        f_lo = f_hi = fill[0]
+        for i in range(1, c):
+            f = fill[i]
+            df = abs(f - fill[i - 1])
+            t3 = df if df > t3 else t3
+            f_lo = f if f < f_lo else f_lo
+            f_hi = f if f > f_hi else f_hi
+        stf[j, 2], stf[j, 5] = t3 / dt, f_hi - f_lo
+        stf[j, 7] = fill[c - 1]
+        sti[j, 0] = outl
+        sti[j, 1] = 1
+        return
     t1 = -np.inf
     if tracking:
         for i in range(1, c):
@@ -447,6 +467,84 @@ def _finish(src, js, a, c, prm, linear, tracking, work, stf, sti, j, median):
     stf[j, 7] = fill[c - 1]
     sti[j, 0] = outl
     sti[j, 1] = 1
+
+
+# `vmax` (n, window + 1, 6): per joint, rows 0 .. window-1 the suffix maxima of the last
+# complete block of `window` samples (blocks start at samples k with k % window == 0), row
+# `window` the running maxima of the current block (van Herk / Gil-Werman), of six
+# quantities of each sample: |ΔP| (or |Δ(P − Pd)| for tracking: T1 of the pair ending
+# there), |P − Pd| (T2), P, −P, V, −V.
+
+
+@njit(inline="always", **_opts)
+def _push(hist, x, r, j, w, cap, lastbad, k):
+    """Row `r` of `x` = (Pc, Vc, Tc, Pd) for joint `j` into ring column `w` (and its copy),
+    noting a non-finite sample as cycle `k` in `lastbad`."""
+    for s in range(4):
+        hist[s, j, w] = x[s][r, j]
+        hist[s, j, w + cap] = x[s][r, j]
+    if not _finite_row(x, r, j):
+        lastbad[j] = k
+
+
+@njit(inline="always", **_opts)
+def _vh_sample(hist, j, c, tracking):
+    """The six `vmax` quantities of the sample in ring column `c` (>= 1)."""
+    p, d, v = hist[0, j, c], hist[3, j, c], hist[1, j, c]
+    if tracking:
+        d1 = abs((p - d) - (hist[0, j, c - 1] - hist[3, j, c - 1]))
+    else:
+        d1 = abs(p - hist[0, j, c - 1])
+    return d1, abs(p - d), p, -p, v, -v
+
+
+@njit(inline="always", **_opts)
+def _vh_push(hist, j, c, k, m, tracking, vmax):
+    """Note sample `k` (ring column `c` >= m) of joint `j` in `vmax` (after its push)."""
+    q = _vh_sample(hist, j, c, tracking)
+    run = vmax[j, m]
+    if k % m == 0:
+        for i in range(6):
+            run[i] = q[i]
+    else:
+        for i in range(6):
+            run[i] = q[i] if q[i] > run[i] else run[i]
+    if k % m == m - 1:  # the block is complete: its suffix maxima
+        suf = vmax[j]
+        for i in range(6):
+            suf[m - 1, i] = q[i]
+        for b in range(m - 2, -1, -1):
+            qb = _vh_sample(hist, j, c - (m - 1) + b, tracking)
+            for i in range(6):
+                x, y = qb[i], suf[b + 1, i]
+                suf[b, i] = x if x > y else y
+
+
+@njit(inline="always", **_opts)
+def _vh_read(vmax, j, r, m, stf):
+    """T1, T2 and the position and velocity ranges of the window of the `m` samples before
+    cycle `k` (`r` = k % m, every sample pushed in sliding updates since the last
+    reconfigure) into `stf[j]`: the window's T2 and ranges are the last complete block
+    (r = 0) or the suffix of the block before from r with the running block; T1's pairs
+    end at its last m − 1 samples (r = m − 1: the running block alone)."""
+    run = vmax[j, m]
+    if r == 0:
+        t1 = vmax[j, 1, 0]
+        t2, p_hi, p_nlo, v_hi, v_nlo = run[1], run[2], run[3], run[4], run[5]
+    else:
+        suf = vmax[j, r]
+        if r == m - 1:
+            t1 = run[0]
+        else:
+            x = vmax[j, r + 1, 0]
+            t1 = x if x > run[0] else run[0]
+        t2 = suf[1] if suf[1] > run[1] else run[1]
+        p_hi = suf[2] if suf[2] > run[2] else run[2]
+        p_nlo = suf[3] if suf[3] > run[3] else run[3]
+        v_hi = suf[4] if suf[4] > run[4] else run[4]
+        v_nlo = suf[5] if suf[5] > run[5] else run[5]
+    stf[j, 0], stf[j, 1] = t1, t2
+    stf[j, 3], stf[j, 4] = p_hi - (-p_nlo), v_hi - (-v_nlo)
 
 
 @njit(inline="always", **_opts)
@@ -518,6 +616,7 @@ def run(
     estart,
     fwin,
     newest,
+    vmax,
     values,
     thresholds,
     ranges,
@@ -555,6 +654,7 @@ def run(
     cmed, cmad, lastbad = _borrow(cmed), _borrow(cmad), _borrow(lastbad)
     csort, csend, emed, emad = _borrow(csort), _borrow(csend), _borrow(emed), _borrow(emad)
     estart, fwin, newest = _borrow(estart), _borrow(fwin), _borrow(newest)
+    vmax = _borrow(vmax)
     x = (_borrow(x[0]), _borrow(x[1]), _borrow(x[2]), _borrow(x[3]))
     values, thresholds, ranges = _borrow(values), _borrow(thresholds), _borrow(ranges)
     readings, excess, disp, dvel = _borrow(readings), _borrow(excess), _borrow(disp), _borrow(dvel)
@@ -591,6 +691,8 @@ def run(
             # The interior samples' centred statistics were computed by this kernel with this
             # hampel_window (`fresh`: the first sample pushed since the last reconfigure).
             cached = k - offset - m + 2 * h >= fresh
+            # Every sample of the window noted in `vmax` with these settings.
+            vr = k % m if (sliding and k - m >= fresh) else -1
             for j in range(n):
                 if recompute:
                     _window(
@@ -616,6 +718,8 @@ def run(
                         emad,
                         estart,
                         fwin,
+                        vmax,
+                        vr,
                     )
                 pos, vel, tau, des = x[0][r, j], x[1][r, j], x[2][r, j], x[3][r, j]
                 ppos, pvel, ptau, pdes = hist[0, j, w], hist[1, j, w], hist[2, j, w], hist[3, j, w]
@@ -658,12 +762,16 @@ def run(
         else:
             for j in range(n):
                 fault[r, j] = not _finite_row(x, r, j)
-        for j in range(n):
-            for s in range(4):
-                hist[s, j, w_next] = x[s][r, j]
-                hist[s, j, w_next + cap] = x[s][r, j]
-            if not _finite_row(x, r, j):
-                lastbad[j] = k
+        # The push, with the sample noted in `vmax` in sliding updates: one loop per mode
+        # (a second loop over the joints costs a sliding cycle 2 % more instructions, a
+        # test per joint a block cycle 2 %).
+        if sliding:
+            for j in range(n):
+                _push(hist, x, r, j, w_next, cap, lastbad, k)
+                _vh_push(hist, j, w_next + cap, k, m, tracking, vmax)
+        else:
+            for j in range(n):
+                _push(hist, x, r, j, w_next, cap, lastbad, k)
         # Centred statistics of sample k - h, whose neighbourhood k-2h .. k is now complete,
         # from the joint's sorted neighbourhood `csort[j]` slid by one sample (rebuilt after a
         # gap). A neighbourhood holding a non-finite sample is skipped: only finite windows,

@@ -91,6 +91,8 @@ class Detector:
         self._klastbad = np.full(self._n, -1, dtype=np.int64)  # newest non-finite sample
         self._kcsort = np.zeros((self._n, MAX_HAMPEL_WINDOW))  # sorted torque neighbourhoods
         self._kcsend = np.full(self._n, -1, dtype=np.int64)
+        # Block maxima of the samples' T1, T2 and range terms (sliding updates).
+        self._kvmax = np.full((self._n, window + 1, 6), -np.inf)
         self._kends(self._cfg.hampel_window)
         # Each joint's newest commanded change (a cycle; spec §9), kept from cycle to cycle
         # by both paths: a grace may reach farther back than the samples held.
@@ -347,7 +349,7 @@ class Detector:
             self._hist, self._w, k0, self._stale, x, prm, iprm, sliding,
             self._kstf, self._ksti, self._kcmed, self._kcmad, self._kfresh, self._klastbad,
             self._kcsort, self._kcsend, self._kemed, self._kemad, self._kestart, self._kfwin,
-            self._changes, *arrays,
+            self._changes, self._kvmax, *arrays,
         )  # fmt: skip
         self._count += x[0].shape[0]
         if self._count > m:
