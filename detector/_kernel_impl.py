@@ -119,22 +119,16 @@ def _ring(x, cap):
 
 
 @njit(inline="always", **_opts)
-def _kth_deviation(s, r, c, na, med, t):
-    """The t-th smallest (1-based) |x − med| of the sorted `s[r, :c]` split at `na`.
-    Indexed with unsigned integers: every index here is in range, and a signed one would
-    be checked for a negative value (Python's from-the-end indexing) at each access."""
+def _middle_deviation_odd(s, r, na, med):
+    """The `na+1`-th smallest |x − med| (1-based) of the sorted `s[r, :2·na+1]`: with
+    A_i = med − s[na − i] and B_i = s[na + i − 1] − med, the min of B_na+1 and
+    max(A_i, B_na+1−i), i = 1 .. na (see `_med_mad`). Indexed with unsigned integers:
+    every index here is in range, and a signed one would be checked for a negative value
+    (Python's from-the-end indexing) at each access."""
     row = s[r]
-    i0 = max(0, t - (c - na))
-    i1 = min(t, na)
-    best = np.inf
-    if i0 == 0:  # all t from above the median
-        best = row[np.uintp(na + t - 1)] - med
-        i0 = 1
-    if i1 == t:  # all t from below
-        best = min(best, med - row[np.uintp(na - t)])
-        i1 = t - 1
-    for i in range(i0, i1 + 1):
-        best = min(best, max(med - row[np.uintp(na - i)], row[np.uintp(na + t - i - 1)] - med))
+    best = row[np.uintp(2 * na)] - med
+    for i in range(1, na + 1):
+        best = min(best, max(med - row[np.uintp(na - i)], row[np.uintp(2 * na - i)] - med))
     return best
 
 
@@ -145,14 +139,38 @@ def _med_mad(s, r, c):
     `s[:c//2] <= med <= s[c//2:]` (`med − x` below it, `x − med` above: `|x − med|`
     exactly): two sorted runs A (below, len c//2) and B (above). Their union's order
     statistic t (1-based) is min over i + j = t of max(A_i, B_j) (A_0 = B_0 = −inf,
-    entries past a run's end +inf): the MAD's two, with no data-dependent branch."""
+    entries past a run's end +inf): the MAD's two, with no data-dependent branch (the two
+    middle ones of an even count in one pass: `_middle_deviations`)."""
     lo = (c - 1) // 2
     hi = c // 2
     med = 0.5 * (s[r, lo] + s[r, hi])
     na = c // 2
-    da = _kth_deviation(s, r, c, na, med, lo + 1)
-    dv = da if hi == lo else _kth_deviation(s, r, c, na, med, hi + 1)
+    if hi == lo:
+        da = _middle_deviation_odd(s, r, na, med)
+        return med, MAD_SCALE * (0.5 * (da + da))
+    da, dv = _middle_deviations(s, r, na, med)
     return med, MAD_SCALE * (0.5 * (da + dv))
+
+
+@njit(inline="always", **_opts)
+def _middle_deviations(s, r, na, med):
+    """The `na`-th and `na+1`-th smallest |x − med| (1-based) of the sorted `s[r, :2·na]`
+    (an even count) in one pass: with A_i = med − s[na − i] and B_i = s[na + i − 1] − med
+    (i = 1 .. na), the first is the min of A_na, B_na and max(A_i, B_na−i), the second the
+    min of max(A_i, B_na+1−i), each A_i read once for both."""
+    row = s[r]
+    b_prev = row[np.uintp(2 * na - 1)] - med  # B_na
+    a_na = med - row[np.uintp(0)]
+    first = min(b_prev, a_na)
+    b1 = row[np.uintp(na)] - med
+    second = max(a_na, b1)
+    for i in range(1, na):
+        a = med - row[np.uintp(na - i)]
+        b = row[np.uintp(2 * na - i - 1)] - med  # B_{na-i}
+        first = min(first, max(a, b))
+        second = min(second, max(a, b_prev))
+        b_prev = b
+    return first, second
 
 
 # Rows of the `work` array (5, m): local median, local MAD, filled torque, outlier marks,
