@@ -26,9 +26,16 @@ from .quality_settings import (
     residual_config,
     residual_file,
 )
+from .quality_truth import FA_TARGET_PER_HOUR
 
 #: The targets of issue 7 (per motion: <= 1 false alarm per simulated hour).
-TARGET = {"fa_per_hour": 1.0, "hard": 1.0, "medium": 0.98, "light": 0.90, "latency": 0.010}
+TARGET = {
+    "fa_per_hour": FA_TARGET_PER_HOUR,
+    "hard": 1.0,
+    "medium": 0.98,
+    "light": 0.90,
+    "latency": 0.010,
+}
 
 
 @dataclass

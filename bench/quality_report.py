@@ -11,6 +11,7 @@ import numpy as np
 from .quality_campaign import TARGET, Results, motion_fa
 from .quality_runs import MOTIONS
 from .quality_settings import BY_NAME
+from .quality_truth import K_NOISE, K_SIGMA
 
 INTENSITY_ORDER = ("light", "medium", "hard")
 
@@ -27,12 +28,31 @@ def _fa(x: float) -> str:
     return "–" if math.isnan(x) else f"{x:.2f}"
 
 
+def counts_above(runs, k_sigma: float) -> dict[str, tuple[int, int]]:
+    """Per intensity, (detected, hits) over the hits whose load exceeds `k_sigma` σ of the
+    joint's torque reading (`HitTruth.load_sigmas`)."""
+    out: dict[str, tuple[int, int]] = {}
+    for run in runs:
+        for h in run.hits:
+            tr = h.truth
+            if tr.t_contact is None or not tr.load_sigmas > k_sigma:
+                continue
+            d, n = out.get(tr.intensity, (0, 0))
+            out[tr.intensity] = (d + int(h.detected), n + 1)
+    return out
+
+
+def _above(runs, k_sigma: float) -> str:
+    got = counts_above(runs, k_sigma)
+    return " / ".join(_pct(got[k][0] / got[k][1]) if k in got else "–" for k in INTENSITY_ORDER)
+
+
 def key_table(res: Results) -> list[str]:
     rows = [
         "| setting | light | medium | hard | latency median / p95 ms | false alarms / min "
         "(all) | worst motion / min | false alarms (count) | proximal flagged | "
-        "first flag on load path | meets targets |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        f"first flag on load path | meets targets | light / medium / hard above {K_NOISE:g}σ |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, ok, _ in res.ranking:
         s = res.summaries[name]
@@ -44,7 +64,7 @@ def key_table(res: Results) -> list[str]:
             f"| {bold}{name}{bold} | {' | '.join(rec)} | {_ms(s.latency_median)} / "
             f"{_ms(s.latency_p95)} | {_fa(s.false_alarms_per_minute)} | {_fa(worst)} | "
             f"{s.false_alarms} | {_pct(s.proximal_rate)} | {_pct(s.first_on_path_rate)} | "
-            f"{'yes' if ok else 'no'} |"
+            f"{'yes' if ok else 'no'} | {_above(res.runs[name], K_NOISE)} |"
         )
     return rows
 
@@ -167,26 +187,28 @@ def _plots(res: Results, out: Path) -> list[str]:
 
 
 def missed_table(res: Results) -> list[str]:
-    """The winner's missed observable hard and medium hits: where they were."""
-    rows: dict[tuple[str, str, str], int] = {}
+    """The winner's missed medium and hard hits whose load exceeds `K_NOISE` σ (observable
+    or not): where they were, and their largest load in σ."""
+    rows: dict[tuple[str, str, str], list[float]] = {}
     for run in res.runs[res.winner]:
         for h in run.hits:
             tr = h.truth
-            if tr.t_contact is None or not tr.observable or h.detected:
+            if tr.t_contact is None or not tr.load_sigmas > K_NOISE or h.detected:
                 continue
             if tr.intensity in ("hard", "medium"):
-                key = (tr.intensity, tr.group, tr.link)
-                rows[key] = rows.get(key, 0) + 1
+                rows.setdefault((tr.intensity, tr.group, tr.link), []).append(tr.load_sigmas)
     if not rows:
         return []
     out = [
-        f"Observable medium and hard hits `{res.winner}` missed (intensity, motion/mounting, "
-        "link, count):",
+        f"Medium and hard hits above {K_NOISE:g}σ that `{res.winner}` missed (observable: "
+        f"above {K_SIGMA:.2f}σ):",
         "",
-        "| intensity | run | link | missed |",
-        "|---|---|---|---|",
+        "| intensity | run | link | missed | largest load, σ of the reading |",
+        "|---|---|---|---|---|",
     ]
-    out += [f"| {i} | {g} | {link} | {n} |" for (i, g, link), n in sorted(rows.items())]
+    for (i, g, link), loads in sorted(rows.items()):
+        shown = ", ".join(f"{x:.1f}" for x in sorted(loads))
+        out.append(f"| {i} | {g} | {link} | {len(loads)} | {shown} |")
     return [*out, ""]
 
 
@@ -222,8 +244,11 @@ def write_report(res: Results, args) -> Path:
         "is an event onset (flags grouped as `EventTracker`, quiet 0.3 s) outside every hit "
         "window and away from self-contact. Recall counts observable hits only: some "
         "joint's Jᵀ F, the hit's contact forces at their contact points averaged over a "
-        "control cycle, above 3σ of its torque reading in some cycle "
-        "(`bench/quality_truth.py`).",
+        f"control cycle, above {K_SIGMA:.2f}σ of its torque reading in some cycle, the "
+        "level the reading's noise alone passes about once an hour over all joints: a "
+        "load below it cannot be told from noise at the false-alarm target, by any "
+        f"detector (`bench/quality_truth.py`). The key table also gives recall above "
+        f"{K_NOISE:g}σ, the level of the first reports.",
         "",
         f"Targets: 0 false alarms in every motion (≤ {TARGET['fa_per_hour']:g} per hour), "
         f"recall ≥ {TARGET['hard']:.0%} hard, {TARGET['medium']:.0%} medium, "

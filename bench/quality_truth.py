@@ -1,15 +1,26 @@
 """Ground truth of a hit for scoring: its load path and whether any joint can feel it.
 
 A hit is *observable* where some joint's Jᵀ F at contact exceeds its torque
-noise (`K_SIGMA` standard deviations of the reading). F are the forces the hit
-really exerts, every physics step: each mallet contact's force (`mj_contactForce`,
-all 3 components) at its contact point, J that point's Jacobian (`mujoco.mj_jac`)
-on the link touched. Jᵀ F is averaged over each control cycle, the period at
-which the torque is read (a 1 ms spike inside an 8 ms cycle moves no reading as
-far as its peak suggests), and a hit's load on a joint is the largest cycle mean
-of |Jᵀ F|. On a free-standing robot the feet carry the load: the wrench the
-force puts on the pelvis is shared equally by the two stance legs, each holding
-it with its foot fixed (τ_leg = −½ J_footᵀ W, J_foot taken at the pelvis origin).
+noise: `K_SIGMA` standard deviations of the reading, the level that noise alone
+reaches about once per `FA_TARGET_PER_HOUR` hours on some joint (Gaussian, two-sided,
+every joint every control cycle: 5.37σ for 29 joints at 125 Hz). A load below it
+cannot be told from noise by any detector held to the false-alarm target, even
+one with a perfect model: a per-cycle test on that joint must sit at 5.37σ to stay
+quiet, and a load at 4.4σ (the campaign's one missed hard hit at 3σ, a chest hit
+on the mounted robot felt by the torso yaw alone) crosses it in about one case in
+six. The first reports counted loads above 3σ (`K_NOISE`, which noise alone
+crosses in 0.27 % of joint-cycles: about 35 000 an hour); the report still gives
+recall on those (`HitTruth.load_sigmas`).
+
+F are the forces the hit really exerts, every physics step: each mallet contact's
+force (`mj_contactForce`, all 3 components) at its contact point, J that point's
+Jacobian (`mujoco.mj_jac`) on the link touched. Jᵀ F is averaged over each control
+cycle, the period at which the torque is read (a 1 ms spike inside an 8 ms cycle
+moves no reading as far as its peak suggests), and a hit's load on a joint is the
+largest cycle mean of |Jᵀ F|. On a free-standing robot the feet carry the load:
+the wrench the force puts on the pelvis is shared equally by the two stance legs,
+each holding it with its foot fixed (τ_leg = −½ J_footᵀ W, J_foot taken at the
+pelvis origin).
 
 (The campaign's first reports took the peak normal force along the direction of
 travel at the aim point: near a joint's axis, where a 2 mm lever decides, that
@@ -22,14 +33,22 @@ import math
 
 import mujoco
 import numpy as np
+from scipy.stats import norm
 
 from detector.scoring import HitTruth
 from sim import HitForce, HitRecord, robot
 from sim.config import SimConfig
 from sim.dynamics import contact_jacobian_torque
 
-#: A joint feels a force when |Jᵀ F| exceeds this many standard deviations of its reading.
-K_SIGMA = 3.0
+#: The false-alarm target of issue 7: at most one per simulated hour.
+FA_TARGET_PER_HOUR = 1.0
+#: A joint feels a force when |Jᵀ F| exceeds this many standard deviations of its reading:
+#: the level Gaussian noise passes once per target interval over every joint and cycle.
+K_SIGMA = float(
+    norm.isf(0.5 / (len(robot.JOINTS) * 3600.0 / SimConfig().control_dt * FA_TARGET_PER_HOUR))
+)
+#: The first reports' level (3σ), still reported beside it.
+K_NOISE = 3.0
 
 
 def torque_sigma(cfg: SimConfig) -> np.ndarray:
@@ -109,17 +128,18 @@ def hit_truth_arrays(arrays: dict, standing: bool, group: str) -> list[HitTruth]
     for i in range(len(arrays["hit_id"])):
         tc = float(arrays["hit_t_contact"][i])
         link = str(arrays["hit_link"][i])
-        jtf = arrays["hit_load"][i]
+        sigmas = float((np.abs(arrays["hit_load"][i]) / sigma).max())
         out.append(
             HitTruth(
                 hit_id=int(arrays["hit_id"][i]),
                 t_contact=None if not np.isfinite(tc) else tc,
                 intensity=str(arrays["hit_intensity"][i]),
-                observable=bool((np.abs(jtf) > K_SIGMA * sigma).any()),
+                observable=sigmas > K_SIGMA,
                 load_path=robot.load_path_ids(link, standing),
                 proximal=robot.proximal_joint_id(link),
                 link=link,
                 group=group,
+                load_sigmas=sigmas,
             )
         )
     return out

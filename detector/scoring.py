@@ -81,7 +81,9 @@ class HitTruth:
     `intensity` a label ("light", "medium", "hard", ...); `observable`: some
     joint's Jᵀ F at contact exceeds its torque noise; `load_path`: joint IDs
     of the load path; `proximal`: the joint ID nearest the contact (None if
-    the hit link is the pelvis).
+    the hit link is the pelvis); `load_sigmas`: the hit's largest load on a
+    joint in standard deviations of that joint's torque reading (nan: not
+    known), for reports of hits near the noise.
     """
 
     hit_id: int
@@ -92,6 +94,7 @@ class HitTruth:
     proximal: int | None = None
     link: str = ""
     group: str = ""  # free label for summaries, e.g. the motion or "standing"
+    load_sigmas: float = math.nan
 
 
 @dataclass(frozen=True)

@@ -50,7 +50,9 @@ def test_the_paper_preset_cries_wolf_where_the_winner_does_not(campaign):
     out, _, _ = campaign
     rows = {}
     for line in (out / "quality-quick.md").read_text().splitlines():
-        m = re.match(r"^\| \**([\w.-]+)\** \| .* \| (\d+) \| [^|]+ \| [^|]+ \| (yes|no) \|$", line)
+        # ... | false alarms (count) | proximal | first on path | meets | above 3σ |
+        row = r"^\| \**([\w.-]+)\** \| .* \| (\d+)(?: \| [^|]+){2} \| (yes|no) \| [^|]+ \|$"
+        m = re.match(row, line)
         if m:
             rows[m.group(1)] = int(m.group(2))
     assert rows["paper"] > 0  # false alarms in a few seconds of motion
@@ -98,6 +100,38 @@ def test_hit_loads_are_the_largest_cycle_mean_of_the_joint_torques():
     loads(rec, 9 * s.cfg.control_dt, [push])  # the next cycle: smaller
     np.testing.assert_allclose(loads.peak(7), 3 * np.abs(tau) / n)
     assert not loads.peak(8).any()  # a hit that exerted nothing
+
+
+def test_a_hit_is_observable_above_the_level_noise_passes_once_an_hour():
+    """Gaussian noise on 29 joints at 125 Hz passes K_SIGMA once per hour on some joint; a
+    load just below it is not observable, its size in σ is kept for the report."""
+    from scipy.stats import norm
+
+    from bench.quality_truth import K_NOISE, K_SIGMA, hit_truth_arrays, torque_sigma
+    from sim import SimConfig
+
+    per_hour = 2 * norm.sf(K_SIGMA) * len(robot.JOINTS) * 125 * 3600
+    assert per_hour == pytest.approx(1.0) and K_NOISE < K_SIGMA < 6.0
+    sigma = torque_sigma(SimConfig())
+    n = len(robot.JOINTS)
+    loads = np.zeros((3, n))
+    loads[0, 26] = 0.99 * K_SIGMA * sigma[26]  # torso yaw, just below
+    loads[1, 26] = 1.01 * K_SIGMA * sigma[26]
+    loads[2, 5] = -4.0 * sigma[5]  # the sign does not matter; 4σ: above 3σ only
+    arrays = {
+        "hit_id": np.array([1, 2, 3]),
+        "hit_t_contact": np.array([1.0, 2.0, 3.0]),
+        "hit_link": np.array(["chest_link"] * 3),
+        "hit_intensity": np.array(["hard"] * 3),
+        "hit_load": loads,
+    }
+    truth = hit_truth_arrays(arrays, False, "idle/mounted")
+    assert [t.observable for t in truth] == [False, True, False]
+    assert [round(t.load_sigmas, 2) for t in truth] == [
+        round(0.99 * K_SIGMA, 2),
+        round(1.01 * K_SIGMA, 2),
+        4.0,
+    ]
 
 
 def test_an_either_setting_is_scored_on_exactly_the_flags_detect_gives(campaign):
