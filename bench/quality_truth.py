@@ -1,5 +1,8 @@
 """Ground truth of a hit for scoring: its load path and whether any joint can feel it.
 
+Its load path is the aimed link's chain to the pelvis (and the stance legs), together
+with the chains of every link the mallet touched: in teleop an arm can be in its way.
+
 A hit is *observable* where some joint's Jᵀ F at contact exceeds its torque
 noise: `K_SIGMA` standard deviations of the reading, the level that noise alone
 reaches about once per `FA_TARGET_PER_HOUR` hours on some joint (Gaussian, two-sided,
@@ -128,14 +131,18 @@ def hit_truth_arrays(arrays: dict, standing: bool, group: str) -> list[HitTruth]
     for i in range(len(arrays["hit_id"])):
         tc = float(arrays["hit_t_contact"][i])
         link = str(arrays["hit_link"][i])
-        sigmas = float((np.abs(arrays["hit_load"][i]) / sigma).max())
+        load = np.abs(arrays["hit_load"][i])
+        sigmas = float((load / sigma).max())
+        # The chains of the links the mallet really touched (it can meet an arm in the
+        # way of the aimed link): exactly the joints it loaded, Jᵀ F being zero elsewhere.
+        touched = frozenset(robot.JOINT_IDS[j] for j in np.flatnonzero(load > 0.0))
         out.append(
             HitTruth(
                 hit_id=int(arrays["hit_id"][i]),
                 t_contact=None if not np.isfinite(tc) else tc,
                 intensity=str(arrays["hit_intensity"][i]),
                 observable=sigmas > K_SIGMA,
-                load_path=robot.load_path_ids(link, standing),
+                load_path=robot.load_path_ids(link, standing) | touched,
                 proximal=robot.proximal_joint_id(link),
                 link=link,
                 group=group,

@@ -104,7 +104,8 @@ def test_hit_loads_are_the_largest_cycle_mean_of_the_joint_torques():
 
 def test_a_hit_is_observable_above_the_level_noise_passes_once_an_hour():
     """Gaussian noise on 29 joints at 125 Hz passes K_SIGMA once per hour on some joint; a
-    load just below it is not observable, its size in σ is kept for the report."""
+    load just below it is not observable, its size in σ is kept for the report; the load
+    path includes the chains of the links the mallet really touched."""
     from scipy.stats import norm
 
     from bench.quality_truth import K_NOISE, K_SIGMA, hit_truth_arrays, torque_sigma
@@ -127,6 +128,8 @@ def test_a_hit_is_observable_above_the_level_noise_passes_once_an_hour():
     }
     truth = hit_truth_arrays(arrays, False, "idle/mounted")
     assert [t.observable for t in truth] == [False, True, False]
+    # The third hit, aimed at the chest, loaded an arm joint: the mallet met the arm.
+    assert truth[0].load_path == {27} and truth[2].load_path == {27, robot.JOINT_IDS[5]}
     assert [round(t.load_sigmas, 2) for t in truth] == [
         round(0.99 * K_SIGMA, 2),
         round(1.01 * K_SIGMA, 2),
