@@ -216,6 +216,7 @@ def serve(settings: AppSettings, log_level: str = "info", source: Any = None) ->
     import uvicorn
 
     from app.api import create_app
+    from app.health import freeze_startup_heap
     from app.session import Session
 
     # Nothing else is printed until the URLs: a first start compiles the detector's kernel
@@ -242,10 +243,11 @@ def serve(settings: AppSettings, log_level: str = "info", source: Any = None) ->
         # The view first: building its scene is heavy, and the loop's clock starts at 0 with
         # its first cycle, so starting it afterwards keeps start-up out of the loop's health.
         viewer = _start_viewer(session, settings)
+        app = create_app(session, settings)
+        freeze_startup_heap()  # no collector pause over it, from any thread (app.health)
         session.start()
         if settings.record:
             _start_recording(session)
-        app = create_app(session, settings)
         config = uvicorn.Config(
             app,
             host=settings.host,

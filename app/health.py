@@ -1,4 +1,5 @@
-"""Loop health: cycle rate, compute time per cycle (median, p99), overruns.
+"""Loop health: cycle rate, compute time per cycle (median, p99), overruns, and the
+garbage collector's pauses (`GcPauses`).
 
 `record` runs on the loop thread (three array stores); `snapshot` runs on
 whichever thread asks and does the statistics there.
@@ -6,12 +7,15 @@ whichever thread asks and does the statistics there.
 
 from __future__ import annotations
 
+import gc
+import threading
 import time
+from collections import deque
 from typing import Any
 
 import numpy as np
 
-__all__ = ["RECENT_S", "LoopHealth"]
+__all__ = ["RECENT_S", "GcPauses", "LoopHealth", "freeze_startup_heap"]
 
 RECENT_S = 60  # s of wall time the overrun rate is taken over
 
@@ -80,3 +84,64 @@ class LoopHealth:
             "errors": self.errors,
             "last_error": self.last_error,
         }
+
+
+class GcPauses:
+    """The cyclic garbage collector's pauses, from `gc.callbacks` while installed.
+
+    A collection holds the GIL, so it stalls the loop whichever thread set it off (an API
+    request's allocations can). `snapshot`: collections since `install`, the longest pause
+    of the last `RECENT_S` s (ms), and how many objects `gc.freeze` keeps out of its reach
+    (`freeze_startup_heap`)."""
+
+    def __init__(self) -> None:
+        self._start: dict[int, float] = {}  # thread id -> start of its collection
+        self._recent: deque[tuple[float, float]] = deque(maxlen=4096)  # (end, pause s)
+        self.collections = 0
+        self._lock = threading.Lock()
+
+    def _callback(self, phase: str, info: dict[str, Any]) -> None:
+        now = time.monotonic()
+        tid = threading.get_ident()
+        if phase == "start":
+            self._start[tid] = now
+            return
+        began = self._start.pop(tid, None)
+        if began is not None:
+            with self._lock:
+                self.collections += 1
+                self._recent.append((now, now - began))
+
+    def install(self) -> None:
+        if self._callback not in gc.callbacks:
+            gc.callbacks.append(self._callback)
+
+    def uninstall(self) -> None:
+        if self._callback in gc.callbacks:
+            gc.callbacks.remove(self._callback)
+
+    def snapshot(self) -> dict[str, Any]:
+        since = time.monotonic() - RECENT_S
+        with self._lock:
+            pauses = [d for end, d in self._recent if end >= since]
+            n = self.collections
+        return {
+            "collections": n,
+            "pause_ms_max": 1e3 * max(pauses, default=0.0),
+            "frozen": gc.get_freeze_count(),
+        }
+
+
+def freeze_startup_heap() -> int:
+    """Collect once, then move every surviving object out of the collector's reach
+    (`gc.freeze`): the modules, the compiled kernel's numba types, the models, the 3D
+    scene. For a process that lives as long as its monitor (`jointguard serve`), not for
+    one that starts and closes sessions (frozen garbage is never collected). Returns how
+    many objects were frozen.
+
+    Why: a full collection of the start-up heap (about 170 000 objects) took 90-125 ms
+    here, holding the GIL, a stall of 12 cycles at 125 Hz and 100 at 1 kHz that any
+    thread's allocations could set off; after the freeze a full one took 3 µs."""
+    gc.collect()
+    gc.freeze()
+    return gc.get_freeze_count()

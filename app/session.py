@@ -28,7 +28,7 @@ from app.commands import CommandKind, OperatorAction, Sender
 from app.cycle import Cycle
 from app.errors import Busy, InvalidInput, LoopNotRunning, NotAvailable, StopLatched
 from app.events import EventLog
-from app.health import LoopHealth
+from app.health import GcPauses, LoopHealth
 from app.limits import RateLimit
 from app.obstacles import ObstacleBook, ObstacleNotFound
 from app.reaction import Reaction, chain_of
@@ -148,6 +148,7 @@ class Session:
         self._operator_log: deque[OperatorAction] = deque(maxlen=OPERATOR_LOG)
         self._hit_rate = RateLimit(HIT_RATE, HIT_BURST)
         self.health_stats = LoopHealth(settings.health_window)
+        self.gc_pauses = GcPauses()
         self._latest: Cycle | None = None
         self._t = 0.0
         self._index = 0
@@ -166,6 +167,7 @@ class Session:
 
     def start(self) -> Session:
         if self._thread is None:
+            self.gc_pauses.install()
             self._thread = threading.Thread(target=self._run, name="jointguard-loop", daemon=True)
             self._thread.start()
         return self
@@ -175,6 +177,7 @@ class Session:
         self._stop.set()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout=5.0)
+        self.gc_pauses.uninstall()
         self._fail_pending()
         for sink in self._sinks:
             try:
@@ -278,6 +281,7 @@ class Session:
             "stream_clients": self.stream.n_clients,
             "stream_dropped": self.stream.dropped,
             "recording": self.recorder.status(),
+            "gc": self.gc_pauses.snapshot(),
             **h,
             # A replay's loop runs at its speed, or not at all while paused (the view's rate
             # badge says so rather than "far behind").

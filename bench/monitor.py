@@ -242,6 +242,8 @@ def main() -> None:
         "overruns": h1["overruns"] - h0["overruns"],
         "overruns_per_min": (h1["overruns"] - h0["overruns"]) / minutes,
         "stream_dropped": h1["stream_dropped"] - h0["stream_dropped"],
+        "gc_collections": h1["gc"]["collections"] - h0["gc"]["collections"],
+        "gc_pause_ms_max": h1["gc"]["pause_ms_max"],  # the last 60 s
         "hits": len(hits),
         "hits_detected": sum(h["detected"] for h in hits),
         "detect_ms_median": 1e3 * statistics.median(detect) if detect else None,

@@ -66,6 +66,8 @@ def test_health_reports_a_running_sim(api):
     h = api.get("/api/health").json()
     assert h["status"] == "ok" and h["source"] == "sim"
     assert h["cycle_hz"] > 0 and h["compute_ms"]["p99"] >= h["compute_ms"]["median"] > 0
+    # `serve` froze its start-up heap: a collection never traverses it (app.health).
+    assert h["gc"]["frozen"] > 10_000 and h["gc"]["collections"] >= 0
     t0 = h["t"]
     assert wait_for(lambda: session_t(api) > t0 + 0.5)
 

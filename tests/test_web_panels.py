@@ -219,6 +219,29 @@ def test_the_overrun_rate_is_the_last_minutes_not_the_sessions(monkeypatch):
     assert h2.snapshot()["overruns_per_min"] == pytest.approx(60.0)
 
 
+def test_collector_pauses_are_timed_while_installed_and_shown_when_long():
+    import gc
+
+    from app.health import GcPauses
+
+    w = GcPauses()
+    w.install()
+    try:
+        big = [[i] for i in range(200_000)]  # something for a full collection to traverse
+        gc.collect()
+        snap = w.snapshot()
+        assert snap["collections"] >= 1 and snap["pause_ms_max"] > 0.0
+        del big
+    finally:
+        w.uninstall()
+    n = w.snapshot()["collections"]
+    gc.collect()
+    assert w.snapshot()["collections"] == n  # uninstalled: not counted
+    base = {"cycle_hz": 124.8, "control_dt": 0.008}
+    assert "GC pause 90.0 ms" in health_html({**base, "gc": {"pause_ms_max": 90.0}})
+    assert "GC pause" not in health_html({**base, "gc": {"pause_ms_max": 0.2}})
+
+
 def test_planned_contact_is_never_red_and_held_links_are_tinted():
     c = LinkColorer(np.array([0, 1, 2]), 3, hold=3.0)
     flags = np.array([True, False, False])

@@ -266,6 +266,12 @@ class ErrorResponse(BaseModel):
     detail: Any = Field(description="a message, or a list of {loc, msg, type} naming fields")
 
 
+class GcHealth(_Response):
+    collections: int = Field(description="garbage collections since the loop started")
+    pause_ms_max: float = Field(description="the longest of the last 60 s, ms (the GIL held)")
+    frozen: int = Field(description="start-up objects kept out of the collector's reach")
+
+
 class HealthResponse(_Response):
     status: Literal["ok", "stopped"]
     source: str = Field(description="sim, replay or robot")
@@ -279,6 +285,7 @@ class HealthResponse(_Response):
     stream_clients: int
     stream_dropped: int = Field(description="stream messages dropped for slow clients")
     errors: int = Field(description="cycles that failed (the loop carried on)")
+    gc: GcHealth
 
 
 class RobotJoint(_Response):

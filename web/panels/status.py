@@ -131,9 +131,9 @@ def _overrunning(health: Mapping[str, Any], target: float | None) -> bool:
 
 def health_html(health: Mapping[str, Any]) -> str:
     """Loop rate against the target (1/control_dt; × a replay's speed), compute time,
-    overruns, errors; green when on rate, amber/red when behind (amber too while more than
-    `OVERRUN_SHARE` of the last minute's cycles overran), grey while a replay is paused or
-    ended."""
+    overruns, a garbage-collector pause of half a cycle or more in the last minute, errors;
+    green when on rate, amber/red when behind (amber too while more than `OVERRUN_SHARE`
+    of the last minute's cycles overran), grey while a replay is paused or ended."""
     if not health:
         return "<div>loop health: no data yet</div>"
     dt = health.get("control_dt")
@@ -176,9 +176,14 @@ def health_html(health: Mapping[str, Any]) -> str:
     over_s = f" · overruns {float(over):.1f}/min" if over is not None else ""
     err = health.get("errors") or 0
     err_s = f" · <b style='color:#c8102e'>{int(err)} errors</b>" if err else ""
+    gc_s = ""
+    gc_h = health.get("gc")
+    pause = gc_h.get("pause_ms_max") if isinstance(gc_h, Mapping) else None
+    if pause is not None and dt and float(pause) >= 500 * float(dt):  # half a cycle or more
+        gc_s = f" · <b style='color:#b35c00'>GC pause {float(pause):.1f} ms</b>"
     return (
         f"<div id='jg-health' data-state='{word}' "
         "style='font:12px system-ui,sans-serif;padding:0 0.75em'>"
         f"<span style='background:{colour};color:#fff;border-radius:3px;padding:1px 6px'>"
-        f"loop {rate}{goal} · {word}</span>{comp}{over_s}{err_s}</div>"
+        f"loop {rate}{goal} · {word}</span>{comp}{over_s}{gc_s}{err_s}</div>"
     )
