@@ -219,7 +219,7 @@ def test_the_overrun_rate_is_the_last_minutes_not_the_sessions(monkeypatch):
     assert h2.snapshot()["overruns_per_min"] == pytest.approx(60.0)
 
 
-def test_collector_pauses_are_timed_while_installed_and_shown_when_long():
+def test_collector_pauses_are_timed_while_installed_and_shown_when_long(monkeypatch):
     import gc
 
     from app.health import GcPauses
@@ -237,6 +237,13 @@ def test_collector_pauses_are_timed_while_installed_and_shown_when_long():
     n = w.snapshot()["collections"]
     gc.collect()
     assert w.snapshot()["collections"] == n  # uninstalled: not counted
+    # A snapshot never walks the frozen list (`gc.get_freeze_count`: 1-2 ms with the GIL
+    # held; per 3D-view frame it slowed the loop from 125 to 60 Hz).
+    def walk():
+        raise AssertionError("walked the frozen list")
+
+    monkeypatch.setattr(gc, "get_freeze_count", walk)
+    assert w.snapshot()["frozen"] >= 0
     base = {"cycle_hz": 124.8, "control_dt": 0.008}
     assert "GC pause 90.0 ms" in health_html({**base, "gc": {"pause_ms_max": 90.0}})
     assert "GC pause" not in health_html({**base, "gc": {"pause_ms_max": 0.2}})
