@@ -237,6 +237,7 @@ def test_collector_pauses_are_timed_while_installed_and_shown_when_long(monkeypa
     n = w.snapshot()["collections"]
     gc.collect()
     assert w.snapshot()["collections"] == n  # uninstalled: not counted
+
     # A snapshot never walks the frozen list (`gc.get_freeze_count`: 1-2 ms with the GIL
     # held; per 3D-view frame it slowed the loop from 125 to 60 Hz).
     def walk():
