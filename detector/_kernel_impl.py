@@ -15,7 +15,9 @@ min/max formulas without data-dependent branches: on random torques every branch
 insertion or a merge mispredicts half the time (branchless: a block run 22 % and a sliding
 one 18 % less time). The median of the filled torque counts ranks (`_median_rank`) rather
 than partitioning; a sliding window's keeps it sorted, replacing only the entries that
-changed since the cycle before (`_slid_median`, `_replace`).
+changed since the cycle before (`_slid_median`, `_replace`). In sliding updates the right
+ends' and the centred statistics are computed for every joint at once, laid out with the
+joints last so that each step vectorises (`_right_ends`, `_centred_after`).
 
 `run` works on borrowed views of its arrays (`_borrow`: no reference count). numba counts
 references to an array variable with atomic instructions, and the inlined functions bind
@@ -197,7 +199,7 @@ def _local_stats(src, j, a, c, h, work):
 
 
 @njit(inline="always", **_opts)
-def _cached_stats(hist, j, a, m, h, cmed, cmad, work, emed, emad, reuse, store):
+def _cached_stats(hist, j, a, m, h, cmed, cmad, work, emed, emad, reuse, store, rmed, rmad, right):
     """`_local_stats` of a full finite window `hist[:, j, a : a+m]` whose interior positions
     `h .. m-1-h` have their centred statistics in `cmed`, `cmad` (same columns): only the
     truncated ends are computed, each end's windows growing by one sample from the last.
@@ -206,7 +208,9 @@ def _cached_stats(hist, j, a, m, h, cmed, cmad, work, emed, emad, reuse, store):
     right-end window of the cycle whose newest sample is `s+L-1` and, `m - L` cycles later,
     a left-end window of the window starting at `s`. `store`: keep the right ends' results
     in `emed`, `emad` (n, cap, h) by the window's first column and length; `reuse`: read
-    the left ends from there (every cycle since they were stored took this path)."""
+    the left ends from there (every cycle since they were stored took this path);
+    `right`: the right ends are in `rmed`, `rmad` (h, n) by the newest sample's age
+    (`_right_ends`)."""
     cap = emed.shape[1]
     wmed, wmad, cm, ca = work[MED], work[MAD], cmed[j], cmad[j]
     for i in range(h, m - h):  # a loop: a slice assignment broadcasts, index by index
@@ -221,12 +225,16 @@ def _cached_stats(hist, j, a, m, h, cmed, cmad, work, emed, emad, reuse, store):
         for i in range(h):  # left end: windows 0 .. i+h
             _insert(work, SORT, i + h, hist[2, j, a + i + h])
             work[MED, i], work[MAD, i] = _med_mad(work, SORT, i + h + 1)
-    for i in range(h):
-        _insert(work, SORT, i, hist[2, j, a + m - 1 - i])
+    if not right:
+        for i in range(h):
+            _insert(work, SORT, i, hist[2, j, a + m - 1 - i])
     for i in range(m - 1, m - 1 - h, -1):  # right end: windows i-h .. m-1
         count = m - 1 - i + h
-        _insert(work, SORT, count, hist[2, j, a + i - h])
-        md, ma = _med_mad(work, SORT, count + 1)
+        if right:  # `_right_ends` computed them for every joint at once
+            md, ma = rmed[m - 1 - i, j], rmad[m - 1 - i, j]
+        else:
+            _insert(work, SORT, count, hist[2, j, a + i - h])
+            md, ma = _med_mad(work, SORT, count + 1)
         work[MED, i], work[MAD, i] = md, ma
         if store:  # window of length count + 1 = L from column a + i - h
             col = _ring(a + i - h, cap)
@@ -249,7 +257,7 @@ def _finite_row(x, r, j):
 @njit(inline="always", **_opts)
 def _window(
     hist, j, a, m, h, prm, linear, tracking, work, comp, stf, sti, finite, cached, cmed, cmad,
-    sliding, k, emed, emad, estart, fwin, vmax, vr,
+    sliding, k, emed, emad, estart, fwin, vmax, vr, rmed, rmad,
 ):  # fmt: skip
     """Window results of joint `j` from its `m` samples `hist[:, j, a : a+m]` (oldest
     first) into `stf[j]`, `sti[j]`. Non-finite samples take no part (spec §6): unless
@@ -257,18 +265,23 @@ def _window(
     `cached`: `cmed`, `cmad` hold the centred statistics of the window's samples (used
     when the window is finite). Sliding cycle `k`: `estart[j]` is the first of the
     unbroken run of cycles up to `k` that took the cached path, which stores the
-    truncated windows' statistics in `emed`, `emad` for `_cached_stats` to reuse. `vr`
+    truncated windows' statistics in `emed`, `emad` for `_cached_stats` to reuse, its
+    right ends' from `rmed`, `rmad` (`_right_ends`). `vr`
     (sliding, -1: none): the cycle's phase in `vmax`'s blocks, whose maxima give the
     window's fill-independent results (`_vh_read`)."""
     if finite and cached:
         if not sliding:
-            _cached_stats(hist, j, a, m, h, cmed, cmad, work, emed, emad, False, False)
+            _cached_stats(
+                hist, j, a, m, h, cmed, cmad, work, emed, emad, False, False, rmed, rmad, False
+            )
         else:
             if estart[j] > k:
                 estart[j] = k
             # The left ends' windows were stored at cycles k - m + h + 1 .. k - m + 2h.
             reuse = estart[j] <= k - m + h + 1
-            _cached_stats(hist, j, a, m, h, cmed, cmad, work, emed, emad, reuse, True)
+            _cached_stats(
+                hist, j, a, m, h, cmed, cmad, work, emed, emad, reuse, True, rmed, rmad, True
+            )
             _finish(hist, j, a, m, prm, linear, tracking, work, stf, sti, j, False, vmax, vr)
             stf[j, 6] = _slid_median(work, m, fwin, j, estart[j] < k)
             return
@@ -293,6 +306,90 @@ def _window(
         return
     _local_stats(comp, 0, 0, c, h, work)
     _finish(comp, 0, 0, c, prm, linear, tracking, work, stf, sti, j, True, vmax, -1)
+
+
+@njit(inline="always", **_opts)
+def _cols_insert(srt, c, xs, n):
+    """`_insert` of `xs[j]` into each column j of the sorted `srt[:c, :n]` (joints last: each
+    step one loop over the joints, which the compiler vectorises)."""
+    if c == 0:
+        for j in range(n):
+            srt[0, j] = max(-np.inf, xs[j])
+        return
+    for j in range(n):
+        srt[c, j] = max(srt[c - 1, j], xs[j])
+    for q in range(c - 1, 0, -1):
+        for j in range(n):
+            srt[q, j] = max(srt[q - 1, j], min(srt[q, j], xs[j]))
+    for j in range(n):
+        srt[0, j] = min(srt[0, j], xs[j])
+
+
+@njit(inline="always", **_opts)
+def _cols_med_mad(srt, cnt, n, tmp, rmed, rmad, d):
+    """`_med_mad` of each column of the sorted `srt[:cnt, :n]` into `rmed[d]`, `rmad[d]`: the
+    same operations in the same order (`_middle_deviation_odd`, `_middle_deviations`)."""
+    med, one, two, bprev = tmp[1], tmp[2], tmp[3], tmp[4]
+    lo, hi, na = (cnt - 1) // 2, cnt // 2, cnt // 2
+    for j in range(n):
+        med[j] = 0.5 * (srt[lo, j] + srt[hi, j])
+        rmed[d, j] = med[j]
+    if hi == lo:
+        for j in range(n):
+            one[j] = srt[2 * na, j] - med[j]
+        for i in range(1, na + 1):
+            for j in range(n):
+                one[j] = min(one[j], max(med[j] - srt[na - i, j], srt[2 * na - i, j] - med[j]))
+        for j in range(n):
+            rmad[d, j] = MAD_SCALE * (0.5 * (one[j] + one[j]))
+        return
+    for j in range(n):
+        bprev[j] = srt[2 * na - 1, j] - med[j]
+        a_na = med[j] - srt[0, j]
+        one[j] = min(bprev[j], a_na)
+        two[j] = max(a_na, srt[na, j] - med[j])
+    for i in range(1, na):
+        for j in range(n):
+            av = med[j] - srt[na - i, j]
+            bv = srt[2 * na - i - 1, j] - med[j]
+            one[j] = min(one[j], max(av, bv))
+            two[j] = min(two[j], max(av, bprev[j]))
+            bprev[j] = bv
+    for j in range(n):
+        rmad[d, j] = MAD_SCALE * (0.5 * (one[j] + two[j]))
+
+
+@njit(inline="always", **_opts)
+def _right_ends(hist, a, m, h, n, npad, srt, tmp, rmed, rmad):
+    """Median and MAD of every joint's `h` right-end windows of the window `hist[:, :, a :
+    a+m]` into rows 0 .. h-1 of `rmed`, `rmad` (h + 1, npad): row d, the window of the newest
+    `h + 1 + d` samples (the local window of the sample of age d). The same insertions and
+    order statistics as `_cached_stats` and `_med_mad` do joint by joint, in the same order
+    (the same bits), laid out with the joints last, so that each step is one loop over the
+    joints that the compiler vectorises (over `npad` >= n columns, whole vectors: the
+    columns past `n` hold zeros). Leaves `srt` (2h + 1, npad) holding each joint's newest
+    2h samples sorted, for `_centred_after`. `tmp` (5, npad) is scratch. Joints whose
+    window is not finite get values that nothing reads."""
+    xs = tmp[0]
+    for c in range(2 * h):  # insert the sample of age c: count c -> c + 1
+        col = a + m - 1 - c
+        for j in range(n):
+            xs[j] = hist[2, j, col]
+        _cols_insert(srt, c, xs, npad)
+        if c >= h:
+            _cols_med_mad(srt, c + 1, npad, tmp, rmed, rmad, c - h)
+
+
+@njit(inline="always", **_opts)
+def _centred_after(hist, col, h, n, npad, srt, tmp, rmed, rmad):
+    """After `_right_ends` and the push of the next sample (ring column `col`): every
+    joint's centred statistics of the sample h before it (its 2h + 1 newest samples) into
+    row h of `rmed`, `rmad`."""
+    xs = tmp[0]
+    for j in range(n):
+        xs[j] = hist[2, j, col]
+    _cols_insert(srt, 2 * h, xs, npad)
+    _cols_med_mad(srt, 2 * h + 1, npad, tmp, rmed, rmad, h)
 
 
 @njit(**_opts)
@@ -674,6 +771,12 @@ def run(
     work_own = np.empty((5, m))  # scratch of `_window`
     comp_own = np.empty((4, 1, m))
     work, comp = _borrow(work_own), _borrow(comp_own)
+    # `_right_ends`' scratch and results, joints last
+    # (padded to whole vectors of 8 joints: no scalar remainder in their loops)
+    npad = (n + 7) // 8 * 8
+    srt_own, tmp_own = np.zeros((2 * h + 1, npad)), np.zeros((5, npad))
+    rmed_own, rmad_own = np.zeros((h + 1, npad)), np.zeros((h + 1, npad))
+    srt, tmp, rmed, rmad = _borrow(srt_own), _borrow(tmp_own), _borrow(rmed_own), _borrow(rmad_own)
     hist, prm, stf, sti = _borrow(hist), _borrow(prm), _borrow(stf), _borrow(sti)
     cmed, cmad, lastbad = _borrow(cmed), _borrow(cmad), _borrow(lastbad)
     csort, csend, emed, emad = _borrow(csort), _borrow(csend), _borrow(emed), _borrow(emad)
@@ -704,6 +807,7 @@ def run(
         if k >= m:
             stale = False
         w_next = (w + 1) % cap
+        right = False  # `_right_ends` ran this cycle
         if k >= m:
             body = False
             if g > 0:  # a commanded change on cycles k-G+1 .. k (spec §9)
@@ -717,6 +821,9 @@ def run(
             cached = k - offset - m + 2 * h >= fresh
             # Every sample of the window noted in `vmax` with these settings.
             vr = k % m if (sliding and k - m >= fresh) else -1
+            right = sliding and cached
+            if right:  # the cached windows' right ends, every joint at once
+                _right_ends(hist, a, m, h, n, npad, srt, tmp, rmed, rmad)
             for j in range(n):
                 if recompute:
                     _window(
@@ -744,6 +851,8 @@ def run(
                         fwin,
                         vmax,
                         vr,
+                        rmed,
+                        rmad,
                     )
                 pos, vel, tau, des = x[0][r, j], x[1][r, j], x[2][r, j], x[3][r, j]
                 ppos, pvel, ptau, pdes = hist[0, j, w], hist[1, j, w], hist[2, j, w], hist[3, j, w]
@@ -779,9 +888,9 @@ def run(
                     _fz(pos),
                     _fz(vel),
                 )
-                excess[r, j] = _fz(tau - stf[j, 6]) if ready else 0.0
                 disp[r, j] = _fz(pos - des)
                 dvel[r, j] = _fz(vel - pvel)
+                excess[r, j] = _fz(tau - stf[j, 6]) if ready else 0.0
                 filt[r, j] = stf[j, 7] if ready else 0.0
         else:
             for j in range(n):
@@ -808,9 +917,17 @@ def run(
         # this work at the paper's sizes; the next needed one rebuilds its neighbourhood).
         phase = (k - h) % m
         needed = sliding or (h <= phase and phase < m - h)
+        if right:  # every joint's from the right ends' sorted samples and this one
+            _centred_after(hist, w_next + cap, h, n, npad, srt, tmp, rmed, rmad)
         for j in range(n):
             if k < 2 * h or lastbad[j] >= k - 2 * h or not needed:
                 csend[j] = -1
+                continue
+            if right:  # `csort` not kept up: the next cycle without rebuilds it
+                csend[j] = -1
+                md, ma = rmed[h, j], rmad[h, j]
+                cmed[j, centre], cmed[j, centre + cap] = md, md
+                cmad[j, centre], cmad[j, centre + cap] = ma, ma
                 continue
             if csend[j] == k - 1:
                 _replace(csort, j, ws, hist[2, j, a - 1], hist[2, j, a + 2 * h])
@@ -824,4 +941,5 @@ def run(
 
         w = w_next
     work_own[0, 0] = comp_own[0, 0, 0] = 0.0  # alive until here
+    srt_own[0, 0] = tmp_own[0, 0] = rmed_own[0, 0] = rmad_own[0, 0] = 0.0
     return w
