@@ -206,6 +206,9 @@ def test_unlock_then_click_hits_the_link_and_it_turns_red(page, api):
     page.get_by_role("button", name="Clear marks").click()
     wait_for(lambda: page.get_by_text("marked links · ").first.is_visible(), timeout=20)
 
+    # The controls below the status stay put however long its lists grow.
+    clear = page.get_by_role("button", name="Clear marks")
+    y_before = clear.bounding_box()["y"]
     scene = Scene(api, VIEWPORT["width"], VIEWPORT["height"])
     before = {h["hit_id"] for h in api.get("/api/hits").json()}
     _click_link(page, scene, TARGET)
@@ -230,6 +233,8 @@ def test_unlock_then_click_hits_the_link_and_it_turns_red(page, api):
         timeout=20,
         what=f"the view marking one of {flagged}",
     )
+    assert "marked links · none" not in status.inner_text()
+    assert abs(clear.bounding_box()["y"] - y_before) < 1.0
     # ... and they are drawn red where they stand now.
     scene = Scene(api, VIEWPORT["width"], VIEWPORT["height"])
     points = {link: scene.pixel(scene.link_centre(link)) for link in flagged}

@@ -11,7 +11,7 @@ from .config import ViewerConfig
 from .panels.events import FILTERS, event_table
 from .panels.recording import RecordingIndicator
 from .panels.status import banner_html, health_html, legend_html
-from .panels.tables import banner, joint_table, marks_text
+from .panels.tables import banner, fixed_lines, joint_table, marks_text
 from .plots import JointPlots, SignalBuffer
 from .protocol import JointMeta, ViewFrame
 
@@ -36,9 +36,10 @@ class SharedPanels:
         self._legend = gui.add_html(legend_html())
         self.status = gui.add_folder("Status")
         with self.status:
-            self._banner = gui.add_markdown(banner(None))
+            # Fixed heights: what changes length here must not move the controls below.
+            self._banner = gui.add_html(fixed_lines(banner(None), 2))
             self._health = gui.add_html(health_html({}))
-            self._marks = gui.add_markdown(marks_text((), ()))
+            self._marks = gui.add_html(fixed_lines(marks_text((), ()), 3))
         self.recording_folder = gui.add_folder("Recording")  # + per-client buttons (viewer)
         with self.recording_folder:
             self.recording = RecordingIndicator(gui)
@@ -89,7 +90,7 @@ class SharedPanels:
         """Refresh the text panels from the newest frame."""
         self._frame = f
         self._set("over", self._banner_over, banner_html(f, self._joints))
-        self._set("banner", self._banner, banner(f))
+        self._set("banner", self._banner, fixed_lines(banner(f), 2))
         self._set("health", self._health, health_html(f.health))
         self.recording.update(f.health.get("recording"))
         self._set("table", self._table, joint_table(self._joints, f))
@@ -187,7 +188,7 @@ class SharedPanels:
 
     def show_marks(self, links: Sequence[str], codes) -> None:
         """List the links drawn in a state other than normal (codes into colors.STATES)."""
-        self._set("marks", self._marks, marks_text(links, codes))
+        self._set("marks", self._marks, fixed_lines(marks_text(links, codes), 3))
 
     def selected_joint(self) -> int:
         return self._labels.index(self._select.value)

@@ -183,7 +183,8 @@ def health_html(health: Mapping[str, Any]) -> str:
         gc_s = f" · <b style='color:#b35c00'>GC pause {float(pause):.1f} ms</b>"
     return (
         f"<div id='jg-health' data-state='{word}' "
-        "style='font:12px system-ui,sans-serif;padding:0 0.75em'>"
+        "style='font:12px system-ui,sans-serif;padding:0 0.75em;height:2.8em;"
+        "line-height:1.4em;overflow-y:auto'>"  # two lines, fixed: nothing below moves
         f"<span style='background:{colour};color:#fff;border-radius:3px;padding:1px 6px'>"
         f"loop {rate}{goal} · {word}</span>{comp}{over_s}{gc_s}{err_s}</div>"
     )

@@ -81,6 +81,18 @@ def _links(names: Sequence[str], most: int = 6) -> str:
     return f"{len(names)} links"
 
 
+def fixed_lines(text: str, lines: int) -> str:
+    """`text` (plain; **bold** spans) as HTML in a box exactly `lines` lines high, scrolled
+    when longer: the panels below stay where they are however the text changes (with
+    many flags, the controls under a growing list moved under the mouse)."""
+    parts = html.escape(text).split("**")
+    body = "".join(f"<b>{p}</b>" if i % 2 else p for i, p in enumerate(parts))
+    return (
+        f"<div style='height:{1.4 * lines:.2f}em;line-height:1.4em;overflow-y:auto;"
+        f"font:13px system-ui,sans-serif;padding:0 0.75em'>{body}</div>"
+    )
+
+
 def marks_text(links: Sequence[str], codes: Sequence[int]) -> str:
     """Which links the 3D view marks now, by state (the same codes that colour them)."""
     by_state: dict[str, list[str]] = {}
@@ -109,7 +121,7 @@ def banner(f: ViewFrame | None) -> str:
         held = f"{len(f.held)} joints"
     else:
         held = ", ".join(sorted(f.held))
-    warm = "" if f.ready else " · *warming up*"
+    warm = "" if f.ready else " · warming up"
     return (
         f"t = {f.t:.2f} s · source **{f.source}** · policy **{f.policy}** · holding: {held}{warm}"
     )
