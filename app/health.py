@@ -18,6 +18,7 @@ import numpy as np
 __all__ = ["RECENT_S", "GcPauses", "LoopHealth", "freeze_startup_heap"]
 
 RECENT_S = 60  # s of wall time the overrun rate is taken over
+_frozen_count = 0  # objects frozen by `freeze_startup_heap`
 
 
 class LoopHealth:
@@ -128,7 +129,7 @@ class GcPauses:
         return {
             "collections": n,
             "pause_ms_max": 1e3 * max(pauses, default=0.0),
-            "frozen": _frozen[0],
+            "frozen": _frozen_count,
         }
 
 
@@ -142,13 +143,11 @@ def freeze_startup_heap() -> int:
     Why: a full collection of the start-up heap (about 170 000 objects) took 90-125 ms
     here, holding the GIL, a stall of 12 cycles at 125 Hz and 100 at 1 kHz that any
     thread's allocations could set off; after the freeze a full one took 3 µs."""
+    global _frozen_count
     gc.collect()
     gc.freeze()
     # Counted once: `gc.get_freeze_count` walks the whole frozen list (1-2 ms with the GIL
     # held for 170 000 objects); called per health snapshot, it slowed the 3D view's loop
     # from 125 to 60 Hz.
-    _frozen[0] = gc.get_freeze_count()
-    return _frozen[0]
-
-
-_frozen = [0]  # objects frozen by `freeze_startup_heap`
+    _frozen_count = gc.get_freeze_count()
+    return _frozen_count

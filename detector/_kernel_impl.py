@@ -209,7 +209,7 @@ def _cached_stats(hist, j, a, m, h, cmed, cmad, work, emed, emad, reuse, store, 
     a left-end window of the window starting at `s`. `store`: keep the right ends' results
     in `emed`, `emad` (n, cap, h) by the window's first column and length; `reuse`: read
     the left ends from there (every cycle since they were stored took this path);
-    `right`: the right ends are in `rmed`, `rmad` (h, n) by the newest sample's age
+    `right`: the right ends are in rows 0 .. h-1 of `rmed`, `rmad` by the newest sample's age
     (`_right_ends`)."""
     cap = emed.shape[1]
     wmed, wmad, cm, ca = work[MED], work[MAD], cmed[j], cmad[j]

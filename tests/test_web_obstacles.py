@@ -148,3 +148,28 @@ def test_the_scene_follows_the_obstacle_list_and_marks_contacts_over_the_limit(v
     assert scene.marked() == [7]  # held `hold` s from when it left the list ...
     scene.show_contacts(later, [OB], 29.5, 8.0)
     assert scene.marked() == []  # ... then gone
+
+
+def test_impact_markers_stay_while_kept_and_go_on_clear(viser_server):
+    """An impact marker goes `hold` s after contact; "keep collision marks" passes an
+    infinite hold, and "Clear marks" removes what was kept; at most MAX_IMPACTS drawn."""
+    from sim import SimConfig, Simulator
+    from web.scene import MAX_IMPACTS, RobotScene
+
+    scene = RobotScene(viser_server, Simulator(SimConfig(seed=1)).model, lambda *a: None)
+
+    def hit(hid):
+        return {"hit_id": hid, "t_end": 1.0, "point": [0.3, -0.2, 1.0], "peak_force": 90.0}
+
+    scene.show_impacts([hit(1)], now=10.0, hold=1.5)
+    assert scene.shown_impacts() == [1]
+    scene.show_impacts([hit(1)], now=12.0, hold=1.5)
+    assert scene.shown_impacts() == []  # gone after its hold, and never drawn again
+    scene.show_impacts([hit(1), hit(2)], now=13.0, hold=float("inf"))
+    scene.show_impacts([hit(1), hit(2)], now=1e6, hold=float("inf"))
+    assert scene.shown_impacts() == [2]
+    scene.clear_impacts()
+    assert scene.shown_impacts() == []
+    for k in range(3, 3 + MAX_IMPACTS + 5):
+        scene.show_impacts([hit(k)], now=20.0, hold=float("inf"))
+    assert scene.shown_impacts() == list(range(8, 3 + MAX_IMPACTS + 5))

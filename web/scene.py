@@ -127,6 +127,10 @@ def _park_of(body: str) -> np.ndarray:
     return park_position(int(tail) if tail.isdigit() else 0)
 
 
+#: Impact markers drawn at most at once (kept ones included): the oldest go first.
+MAX_IMPACTS = 20
+
+
 class RobotScene:
     """Scene nodes of every non-world body; thread-safe pose, colour and pick.
 
@@ -252,10 +256,27 @@ class RobotScene:
                 for x in handles:
                     x.remove()
                 self._impacts[hid] = (t0, [])  # remembered: never drawn twice
+        drawn_ids = self.shown_impacts()
+        for hid in drawn_ids[: max(0, len(drawn_ids) - MAX_IMPACTS)]:  # the oldest go
+            t0, handles = self._impacts[hid]
+            for x in handles:
+                x.remove()
+            self._impacts[hid] = (t0, [])
         if len(self._impacts) > 500:
             for hid in list(self._impacts)[:250]:
                 if not self._impacts[hid][1]:
                     del self._impacts[hid]
+
+    def shown_impacts(self) -> list[int]:
+        """IDs of the hits whose impact marker is drawn, oldest first."""
+        return [hid for hid, (_, handles) in self._impacts.items() if handles]
+
+    def clear_impacts(self) -> None:
+        """Remove every impact marker (the hits stay remembered: none is drawn again)."""
+        for hid, (t0, handles) in list(self._impacts.items()):
+            for x in handles:
+                x.remove()
+            self._impacts[hid] = (t0, [])
 
     def show_labels(self, on: bool, names: dict[str, str]) -> None:
         """Show (or hide) a label on each link: `names` maps link → text, e.g.

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections.abc import Mapping
@@ -82,6 +83,7 @@ class Viewer:
         ic.position, ic.look_at, ic.up, ic.fov = cam.position, cam.look_at, cam.up, cam.fov
 
         self._scene = RobotScene(server, model, self._on_click)
+        self._impacts_cleared = False  # `clear_marks` asked; `_draw` removes the markers
         links = list(dict.fromkeys(j.link for j in joints))
         self._links = links
         self._body_link = self._scene.link_index(links)  # (nbody,) into links, -1 none
@@ -143,8 +145,9 @@ class Viewer:
             c.controls.sticky.value = bool(on)  # type: ignore[misc]  # viser 1.1.1 typing: value setter
 
     def clear_marks(self) -> None:
-        """Forget every collision mark."""
+        """Forget every collision mark and remove the impact markers."""
         self._colorer.reset()
+        self._impacts_cleared = True
 
     def show_labels(self, on: bool) -> None:
         """Label every monitored link with its joint's name and ID (for every viewer)."""
@@ -360,7 +363,12 @@ class Viewer:
         with self.server.atomic():
             self._scene.set_qpos(f.qpos)
             self._scene.set_codes(body_codes)
-        self._scene.show_impacts(f.hits, now, self.cfg.impact_hold)
+        if self._impacts_cleared:  # asked from a client's thread; the scene is drawn here
+            self._impacts_cleared = False
+            self._scene.clear_impacts()
+        # "keep collision marks" keeps the impact points too, until "Clear marks".
+        hold = math.inf if self._colorer.sticky else self.cfg.impact_hold
+        self._scene.show_impacts(f.hits, now, hold)
         self._shared.show_marks(self._links, codes)
 
     def _show_stop(self, latched: bool) -> None:
