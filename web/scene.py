@@ -269,7 +269,7 @@ class RobotScene:
 
     def shown_impacts(self) -> list[int]:
         """IDs of the hits whose impact marker is drawn, oldest first."""
-        return [hid for hid, (_, handles) in self._impacts.items() if handles]
+        return [hid for hid, (_, handles) in self._impacts.items() if handles and hid is not None]
 
     def clear_impacts(self) -> None:
         """Remove every impact marker (the hits stay remembered: none is drawn again)."""
