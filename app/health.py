@@ -96,18 +96,18 @@ class GcPauses:
     (`freeze_startup_heap`)."""
 
     def __init__(self) -> None:
-        self._start: dict[int, float] = {}  # thread id -> start of its collection
+        # Collections never overlap (each holds the GIL): one start time.
+        self._began: float | None = None
         self._recent: deque[tuple[float, float]] = deque(maxlen=4096)  # (end, pause s)
         self.collections = 0
         self._lock = threading.Lock()
 
     def _callback(self, phase: str, info: dict[str, Any]) -> None:
         now = time.monotonic()
-        tid = threading.get_ident()
         if phase == "start":
-            self._start[tid] = now
+            self._began = now
             return
-        began = self._start.pop(tid, None)
+        began, self._began = self._began, None
         if began is not None:
             with self._lock:
                 self.collections += 1

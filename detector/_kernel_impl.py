@@ -199,18 +199,18 @@ def _local_stats(src, j, a, c, h, work):
 
 
 @njit(inline="always", **_opts)
-def _cached_stats(hist, j, a, m, h, cmed, cmad, work, emed, emad, reuse, store, rmed, rmad, right):
+def _cached_stats(hist, j, a, m, h, cmed, cmad, work, emed, emad, reuse, sliding, rmed, rmad):
     """`_local_stats` of a full finite window `hist[:, j, a : a+m]` whose interior positions
     `h .. m-1-h` have their centred statistics in `cmed`, `cmad` (same columns): only the
     truncated ends are computed, each end's windows growing by one sample from the last.
 
     Sliding windows meet each truncated window twice: `[s, s+L-1]` (h < L <= 2h) is a
     right-end window of the cycle whose newest sample is `s+L-1` and, `m - L` cycles later,
-    a left-end window of the window starting at `s`. `store`: keep the right ends' results
-    in `emed`, `emad` (n, cap, h) by the window's first column and length; `reuse`: read
-    the left ends from there (every cycle since they were stored took this path);
-    `right`: the right ends are in rows 0 .. h-1 of `rmed`, `rmad` by the newest sample's age
-    (`_right_ends`)."""
+    a left-end window of the window starting at `s`. `sliding`: the right ends' results
+    are in rows 0 .. h-1 of `rmed`, `rmad` by the newest sample's age (`_right_ends`, every
+    joint at once) and are kept in `emed`, `emad` (n, cap, h) by the window's first column
+    and length; `reuse`: read the left ends from there (every cycle since they were stored
+    took this path)."""
     cap = emed.shape[1]
     wmed, wmad, cm, ca = work[MED], work[MAD], cmed[j], cmad[j]
     for i in range(h, m - h):  # a loop: a slice assignment broadcasts, index by index
@@ -225,18 +225,18 @@ def _cached_stats(hist, j, a, m, h, cmed, cmad, work, emed, emad, reuse, store, 
         for i in range(h):  # left end: windows 0 .. i+h
             _insert(work, SORT, i + h, hist[2, j, a + i + h])
             work[MED, i], work[MAD, i] = _med_mad(work, SORT, i + h + 1)
-    if not right:
+    if not sliding:
         for i in range(h):
             _insert(work, SORT, i, hist[2, j, a + m - 1 - i])
     for i in range(m - 1, m - 1 - h, -1):  # right end: windows i-h .. m-1
         count = m - 1 - i + h
-        if right:  # `_right_ends` computed them for every joint at once
+        if sliding:
             md, ma = rmed[m - 1 - i, j], rmad[m - 1 - i, j]
         else:
             _insert(work, SORT, count, hist[2, j, a + i - h])
             md, ma = _med_mad(work, SORT, count + 1)
         work[MED, i], work[MAD, i] = md, ma
-        if store:  # window of length count + 1 = L from column a + i - h
+        if sliding:  # window of length count + 1 = L from column a + i - h
             col = _ring(a + i - h, cap)
             emed[j, col, count - h], emad[j, col, count - h] = md, ma
 
@@ -271,17 +271,13 @@ def _window(
     window's fill-independent results (`_vh_read`)."""
     if finite and cached:
         if not sliding:
-            _cached_stats(
-                hist, j, a, m, h, cmed, cmad, work, emed, emad, False, False, rmed, rmad, False
-            )
+            _cached_stats(hist, j, a, m, h, cmed, cmad, work, emed, emad, False, False, rmed, rmad)
         else:
             if estart[j] > k:
                 estart[j] = k
             # The left ends' windows were stored at cycles k - m + h + 1 .. k - m + 2h.
             reuse = estart[j] <= k - m + h + 1
-            _cached_stats(
-                hist, j, a, m, h, cmed, cmad, work, emed, emad, reuse, True, rmed, rmad, True
-            )
+            _cached_stats(hist, j, a, m, h, cmed, cmad, work, emed, emad, reuse, True, rmed, rmad)
             _finish(hist, j, a, m, prm, linear, tracking, work, stf, sti, j, False, vmax, vr)
             stf[j, 6] = _slid_median(work, m, fwin, j, estart[j] < k)
             return
